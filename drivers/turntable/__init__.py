@@ -1,0 +1,23 @@
+"""Turntable drivers: a typed async interface and one module per protocol."""
+
+from drivers.turntable.base import (
+    AXES,
+    AxesReading,
+    CommandRejected,
+    InterlockFault,
+    TableStatus,
+    Turntable,
+    TurntableError,
+    TurntableTimeout,
+)
+
+__all__ = [
+    "AXES",
+    "AxesReading",
+    "CommandRejected",
+    "InterlockFault",
+    "TableStatus",
+    "Turntable",
+    "TurntableError",
+    "TurntableTimeout",
+]

@@ -1,0 +1,94 @@
+"""The turntable contract every driver implements.
+
+Axis order is always (outer, middle, inner). Angles are degrees, rates deg/s,
+as at the protocol level. Host times are ``time.monotonic()`` seconds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal, Protocol, runtime_checkable
+
+AXES: tuple[str, str, str] = ("outer", "middle", "inner")
+
+AxisMode = Literal["position", "rate", "off"]
+
+
+class TurntableError(Exception):
+    """Any failure talking to or commanding the table."""
+
+
+class TurntableTimeout(TurntableError):
+    """The table did not answer, or did not finish a motion, within its timeout."""
+
+
+class InterlockFault(TurntableError):
+    """The interlock string is open or faulted: the table cannot move."""
+
+
+class CommandRejected(TurntableError):
+    """The controller refused a command (out of limits, bad syntax, wrong mode)."""
+
+    def __init__(self, command: str, reason: str) -> None:
+        super().__init__(f"command {command!r} rejected: {reason}")
+        self.command = command
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class AxesReading:
+    """One coherent read of all axes, taken in one control frame.
+
+    ``host_time_s`` is the midpoint between sending the query and receiving
+    the reply, on the host's monotonic clock.
+    """
+
+    host_time_s: float
+    position_deg: tuple[float, float, float]
+    rate_deg_s: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class TableStatus:
+    """Controller status: interlock and whether every axis profile is complete."""
+
+    interlock_closed: bool
+    interlock_fault: bool
+    profiles_complete: bool
+    mode: tuple[AxisMode, AxisMode, AxisMode]
+
+
+@runtime_checkable
+class Turntable(Protocol):
+    """A 3-axis table. Every method has its own timeout and raises TurntableError."""
+
+    async def connect(self) -> None:
+        """Open the link (no motion)."""
+
+    async def identify(self) -> str:
+        """Controller identification string."""
+
+    async def close_interlock(self) -> None:
+        """Enable the servos on all axes (clears latched faults first)."""
+
+    async def open_interlock(self) -> None:
+        """Orderly shutdown of the servos on all axes."""
+
+    async def move_to(self, position_deg: Sequence[float]) -> None:
+        """Position mode on all axes, demand all three angles in one control frame."""
+
+    async def run_at(self, rate_deg_s: Sequence[float]) -> None:
+        """Rate mode on all axes, demand all three rates in one control frame."""
+
+    async def read_axes(self) -> AxesReading:
+        """Positions and rates of all axes from one control frame."""
+
+    async def status(self) -> TableStatus:
+        """Interlock state and profile-complete flag."""
+
+    async def safe_stop(self) -> None:
+        """Bring every axis to rest (mode off) and open the interlock."""
+
+    async def close(self) -> None:
+        """Close the link; does not move the table."""

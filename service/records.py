@@ -1,0 +1,76 @@
+"""Plain records passed between the sequencer, the store and the solver.
+
+Vectors are in the IMU's own axes (body frame) and SI units: specific force
+m/s^2, angular rate rad/s. Angles are degrees, rates deg/s (table level).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+WindowKind = Literal["static", "rate"]
+
+Vector3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class WindowRecord:
+    """One averaged window of one fixture slot, as committed to the store.
+
+    ``reference_*`` are the kinematic references averaged over exactly the
+    samples behind ``measured_*``. ``*_standard_error`` is the 1-sigma of the
+    measured mean from the window's own noise; ``reference_rate_sigma`` is the
+    1-sigma of the gyro reference from the residual time-alignment uncertainty.
+    """
+
+    run_id: int
+    slot: int
+    sequence: int
+    profile: str
+    step_index: int
+    kind: WindowKind
+    sample_count: int
+    duration_s: float
+    measured_specific_force: Vector3
+    measured_angular_rate: Vector3
+    specific_force_std: Vector3
+    angular_rate_std: Vector3
+    specific_force_standard_error: Vector3
+    angular_rate_standard_error: Vector3
+    reference_specific_force: Vector3
+    reference_angular_rate: Vector3
+    reference_rate_sigma: Vector3
+    start_position_deg: Vector3
+    mean_rate_deg_s: Vector3
+    temperature_c: float
+    time_offset_s: float = 0.0
+    time_offset_sigma_s: float = 0.0
+    rejected_frames: int = 0
+    lost_samples: int = 0
+    id: int | None = None
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """One calibration parameter with its 1-sigma (SI units)."""
+
+    estimate: float
+    sigma: float
+
+
+@dataclass(frozen=True)
+class CalibrationRecord:
+    """An immutable calibration version of one unit serial."""
+
+    serial: str
+    version: int
+    run_id: int
+    solver_version: str
+    profile_hash: str
+    params: dict[str, ParameterEstimate]
+    residual_rms: dict[str, float]
+    condition: dict[str, float]
+    window_ids: list[int] = field(default_factory=list)
+    created_at: str = ""
+    id: int | None = None

@@ -1,0 +1,158 @@
+"""Station configuration: one TOML file, validated, unknown keys rejected.
+
+Angles in degrees, rates deg/s, accelerations deg/s^2, lever arms in metres
+(inner-gimbal frame). Axis lists are ordered (outer, middle, inner).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+Triple = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class StationConfigError(ValueError):
+    """The station file is missing, malformed or inconsistent."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Site(_Strict):
+    latitude_deg: float = Field(ge=-90.0, le=90.0)
+    height_m: float = Field(default=0.0, ge=-500.0, le=9000.0)
+    g_local: float | None = Field(default=None, gt=9.7, lt=9.84)
+
+
+class AxisLimits(_Strict):
+    """Limits of one axis; ``position_*_deg`` None means continuous (slip ring)."""
+
+    rate_max_deg_s: float = Field(default=400.0, gt=0.0)
+    accel_max_deg_s2: float = Field(default=200.0, gt=0.0)
+    position_min_deg: float | None = None
+    position_max_deg: float | None = None
+
+    @model_validator(mode="after")
+    def _ordered(self) -> AxisLimits:
+        low, high = self.position_min_deg, self.position_max_deg
+        if (low is None) != (high is None):
+            raise ValueError("position_min_deg and position_max_deg go together")
+        if low is not None and high is not None and low >= high:
+            raise ValueError(f"position_min_deg {low} must be below position_max_deg {high}")
+        return self
+
+
+class TableLimits(_Strict):
+    outer: AxisLimits = AxisLimits()
+    middle: AxisLimits = AxisLimits()
+    inner: AxisLimits = AxisLimits()
+
+    def axes(self) -> tuple[AxisLimits, AxisLimits, AxisLimits]:
+        return (self.outer, self.middle, self.inner)
+
+
+class TurntableConfig(_Strict):
+    driver: Literal["acl", "modbus-az", "canopen-402", "sim"] = "sim"
+    url: str = ""
+    geometry: Literal["zyx"] = "zyx"
+    signs: Annotated[list[int], Field(min_length=3, max_length=3)] = [1, 1, 1]
+    zero_offset_deg: Triple = [0.0, 0.0, 0.0]
+    limits: TableLimits = TableLimits()
+    timeout_s: float = Field(default=2.0, gt=0.0)
+    poll_interval_s: float = Field(default=0.01, gt=0.0, le=1.0)
+
+    @model_validator(mode="after")
+    def _signs(self) -> TurntableConfig:
+        for sign in self.signs:
+            if sign not in (-1, 1):
+                raise ValueError(f"signs must be +1 or -1, got {sign}")
+        return self
+
+
+class SlotConfig(_Strict):
+    id: int = Field(ge=1, le=64)
+    format: Literal["xsens", "vectornav", "can-dbc", "sim"] = "sim"
+    url: str = ""
+    rate_hz: float = Field(default=100.0, gt=0.0, le=4000.0)
+    mounting_deg: Triple = [0.0, 0.0, 0.0]
+    lever_arm_m: Triple = [0.0, 0.0, 0.0]
+
+
+class StoreConfig(_Strict):
+    keep_raw: bool = True
+
+
+class SimConfig(_Strict):
+    """Settings of the simulated bench (used when a driver or format is ``sim``)."""
+
+    speed: float = Field(default=100.0, gt=0.0, le=10000.0)
+    seed: int = 1
+
+
+class StationConfig(_Strict):
+    name: str = "station-1"
+    site: Site
+    turntable: TurntableConfig = TurntableConfig()
+    slot: list[SlotConfig] = Field(default_factory=list)
+    store: StoreConfig = StoreConfig()
+    sim: SimConfig = SimConfig()
+
+    @model_validator(mode="after")
+    def _unique_slots(self) -> StationConfig:
+        ids = [slot.id for slot in self.slot]
+        duplicates = sorted({i for i in ids if ids.count(i) > 1})
+        if duplicates:
+            raise ValueError(f"slot ids must be unique, repeated: {duplicates}")
+        return self
+
+    def slot_by_id(self, slot_id: int) -> SlotConfig:
+        for slot in self.slot:
+            if slot.id == slot_id:
+                return slot
+        known = [slot.id for slot in self.slot]
+        raise StationConfigError(f"slot {slot_id} is not configured (station has {known})")
+
+
+def _first_error(error: ValidationError) -> str:
+    first = error.errors()[0]
+    where = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    value = first.get("input")
+    shown = "" if isinstance(value, dict) else f" (got {value!r})"
+    return f"{where}: {first['msg']}{shown}"
+
+
+def parse_station(data: dict[str, object], source: str = "station config") -> StationConfig:
+    """Validate a station mapping; errors name the field and value."""
+    try:
+        return StationConfig.model_validate(data)
+    except ValidationError as error:
+        raise StationConfigError(f"{source}: {_first_error(error)}") from None
+
+
+def load_station(path: str | Path) -> StationConfig:
+    """Read and validate a station TOML file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StationConfigError(f"station file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as error:
+        raise StationConfigError(f"{path}: not valid TOML: {error}") from None
+    return parse_station(data, str(path))
+
+
+def default_sim_station(slots: int = 2) -> StationConfig:
+    """The simulated bench used by ``turncal demo``: Belgrade, two slots."""
+    return parse_station(
+        {
+            "name": "sim-bench",
+            "site": {"latitude_deg": 44.82, "height_m": 117.0},
+            "turntable": {"driver": "sim"},
+            "slot": [{"id": i, "format": "sim", "rate_hz": 100.0} for i in range(1, slots + 1)],
+        }
+    )

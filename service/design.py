@@ -1,0 +1,153 @@
+"""Check a plan before anything moves: predicted design matrices, rank, condition, sigmas.
+
+Rows come from the kinematics of the planned steps (never from nominal
+numbers); predicted window noise is ``density / sqrt(dwell)`` from the IMU's
+noise spec. Report units: accel bias mg, gyro bias deg/h, K ppm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from service import kinematics
+from service.kinematics import Geometry
+from service.profiles import Profile, RateStep, StaticStep, check_limits, predict_step_durations
+from service.solver import design_condition, parameter_covariance_unit, parameter_names
+from service.station import StationConfig
+
+FloatArray = NDArray[np.float64]
+G_STANDARD = 9.80665
+DEG = np.pi / 180.0
+
+
+class NoiseSpecError(ValueError):
+    """An ``--imu-noise`` specification that cannot be read."""
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """White-noise densities: accel in ug/sqrt(Hz), gyro in deg/s/sqrt(Hz)."""
+
+    accel_ug: float = 100.0
+    gyro_dps: float = 0.005
+
+    @classmethod
+    def parse(cls, text: str) -> NoiseSpec:
+        """``accel_ug=100,gyro_dps=0.005`` (either key may be left out)."""
+        values: dict[str, float] = {}
+        for item in filter(None, (part.strip() for part in text.split(","))):
+            key, _, value = item.partition("=")
+            if key not in ("accel_ug", "gyro_dps"):
+                raise NoiseSpecError(f"unknown noise key {key!r}: use accel_ug= and gyro_dps=")
+            try:
+                values[key] = float(value)
+            except ValueError:
+                raise NoiseSpecError(f"{key}: {value!r} is not a number") from None
+            if not np.isfinite(values[key]) or values[key] <= 0:
+                raise NoiseSpecError(f"{key}: must be a positive number, got {value!r}")
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class TriadDesign:
+    """Predicted design of one triad: rows, rank, condition, 1-sigma per parameter."""
+
+    rows: int
+    rank: int
+    condition: float
+    sigma: dict[str, float]
+
+
+@dataclass(frozen=True)
+class PlanCheck:
+    """Everything ``turncal profile check`` shows; ``errors`` non-empty means refused."""
+
+    triads: dict[str, TriadDesign | None]
+    total_time_s: float
+    dwell_s: float
+    errors: list[str]
+
+
+def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> FloatArray:
+    """Mean table rate over the planned window (rad/s, body), from the start angles."""
+    rates = np.asarray(step.rates_deg_s)
+    ramp_travel = np.sign(rates) * rates**2 / (2 * accel_deg_s2)
+    window_start = np.asarray(step.start_deg) + ramp_travel + rates * step.spin_up_s
+    time = np.linspace(0.0, step.dwell_s, 2001)
+    angles = window_start + np.outer(time, rates)
+    gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(rates), angles.shape)
+    rate = kinematics.body_rate(geometry, geometry.gimbal_angles_rad(angles), gimbal_rates)
+    return np.asarray(rate.mean(axis=0), dtype=np.float64)
+
+
+def _references(
+    profiles: Sequence[Profile], station: StationConfig
+) -> tuple[list[tuple[FloatArray, float]], list[tuple[FloatArray, float]]]:
+    """(reference, dwell) rows for the accel and the gyro triads, in SI units."""
+    table = station.turntable
+    geometry = Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2]))
+    g = station.site.g_local or kinematics.normal_gravity(
+        station.site.latitude_deg, station.site.height_m
+    )
+    earth = kinematics.earth_rate_local(station.site.latitude_deg)
+    accel_limit = min(axis.accel_max_deg_s2 for axis in table.limits.axes())
+    accel_rows: list[tuple[FloatArray, float]] = []
+    gyro_rows: list[tuple[FloatArray, float]] = []
+    for profile in profiles:
+        for step in profile.steps:
+            if isinstance(step, StaticStep):
+                attitude = kinematics.C_nb(geometry, geometry.gimbal_angles_rad(step.angles_deg))
+                accel_rows.append((kinematics.specific_force_body(attitude, g), step.dwell_s))
+                gyro_rows.append((attitude.T @ earth, step.dwell_s))
+            else:
+                table_rate = _mean_body_rate(geometry, step, accel_limit)
+                start = kinematics.C_nb(geometry, geometry.gimbal_angles_rad(step.start_deg))
+                gyro_rows.append((start.T @ earth + table_rate, step.dwell_s))
+    return accel_rows, gyro_rows
+
+
+def _triad(triad: str, rows: list[tuple[FloatArray, float]], density: float) -> TriadDesign:
+    reference = np.array([row for row, _ in rows])
+    dwell = np.array([d for _, d in rows])
+    unit = G_STANDARD if triad == "accel" else DEG
+    design = np.column_stack([np.ones(len(rows)), reference / unit])
+    rank = int(np.linalg.matrix_rank(design))
+    sigma: dict[str, float] = {}
+    if rank == 4:
+        covariance = parameter_covariance_unit(reference, dwell / density**2)
+        sigmas = np.sqrt(np.diag(covariance))
+        bias_unit = 1e-3 * G_STANDARD if triad == "accel" else DEG / 3600.0
+        names = parameter_names(triad)
+        for axis in range(3):
+            sigma[names[axis]] = float(sigmas[0] / bias_unit)
+            for column in range(3):
+                sigma[names[3 + 3 * axis + column]] = float(sigmas[1 + column] * 1e6)
+    return TriadDesign(len(rows), rank, design_condition(reference / unit), sigma)
+
+
+def check_plan(
+    profiles: Sequence[Profile], station: StationConfig, noise: NoiseSpec | None = None
+) -> PlanCheck:
+    """Predict the calibration a plan gives; errors list rank and limit problems."""
+    noise = noise or NoiseSpec()
+    errors: list[str] = []
+    for profile in profiles:
+        errors += [f"{profile.name}: {e}" for e in check_limits(profile, station.turntable.limits)]
+    accel_rows, gyro_rows = _references(profiles, station)
+    densities = {"accel": noise.accel_ug * 1e-6 * G_STANDARD, "gyro": noise.gyro_dps * DEG}
+    triads: dict[str, TriadDesign | None] = {}
+    for triad, rows in (("accel", accel_rows), ("gyro", gyro_rows)):
+        if not rows:
+            triads[triad] = None
+            continue
+        design = _triad(triad, rows, densities[triad])
+        triads[triad] = design
+        if design.rank < 4:
+            errors.append(f"{triad}: design matrix has rank {design.rank} < 4 ({design.rows} rows)")
+    durations = [sum(predict_step_durations(p, station.turntable.limits)) for p in profiles]
+    dwell = sum(step.dwell_s for p in profiles for step in p.steps)
+    return PlanCheck(triads, float(sum(durations)), float(dwell), errors)

@@ -1,0 +1,57 @@
+"""Build the simulated bench of a station: the embedded default when no hardware is named."""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from collections.abc import Mapping
+
+import numpy as np
+
+from drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site, parameter_truth
+from service import kinematics
+from service.kinematics import mounting_matrix
+from service.station import StationConfig
+
+
+def unit_seed(station_seed: int, serial: str) -> int:
+    """The truth of a simulated unit follows from the station seed and its serial."""
+    return station_seed * 1_000_003 + zlib.crc32(serial.encode())
+
+
+def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
+    """A simulated table carrying a simulated IMU with the given serial in each slot."""
+    site = station.site
+    gravity = site.g_local or kinematics.normal_gravity(site.latitude_deg, site.height_m)
+    table = station.turntable
+    limits = [
+        AxisLimits(a.rate_max_deg_s, a.accel_max_deg_s2, a.position_min_deg, a.position_max_deg)
+        for a in table.limits.axes()
+    ]
+    truths = {}
+    for slot, serial in serials.items():
+        config = station.slot_by_id(slot)
+        truth = ImuTruth.random(unit_seed(station.sim.seed, serial), serial)
+        truths[slot] = dataclasses.replace(
+            truth,
+            mounting=mounting_matrix(config.mounting_deg),
+            lever_arm_m=np.asarray(config.lever_arm_m, dtype=float),
+        )
+    return SimBench(
+        Site(site.latitude_deg, gravity),
+        SimGeometry(
+            table.geometry,
+            (table.signs[0], table.signs[1], table.signs[2]),
+            (table.zero_offset_deg[0], table.zero_offset_deg[1], table.zero_offset_deg[2]),
+        ),
+        limits,
+        truths,
+        speed=station.sim.speed,
+        rate_hz={slot: station.slot_by_id(slot).rate_hz for slot in serials},
+        seed=station.sim.seed,
+    )
+
+
+def bench_truths(bench: SimBench) -> dict[int, dict[str, float]]:
+    """The 24 true parameters of every simulated unit, by slot."""
+    return {slot: parameter_truth(bench.truth(slot)) for slot in bench.slots}

@@ -1,0 +1,112 @@
+"""Buffers of IMU sample blocks, one per fixture slot, on the IMU's own clock."""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.imu import SampleBlock
+from service.timing import ClockMap, fit_clock
+from service.windows import WindowSamples
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class WindowSlice:
+    """The samples of one window with the frame errors counted inside it."""
+
+    samples: WindowSamples
+    rejected_frames: int
+    lost_samples: int
+
+
+class SlotStream:
+    """All blocks received from one IMU, searchable by sample time.
+
+    With ``keep_all`` False, blocks older than the last window are dropped.
+    """
+
+    def __init__(self, keep_all: bool = True) -> None:
+        self._blocks: list[SampleBlock] = []
+        self._first_times: list[float] = []
+        self._keep_all = keep_all
+
+    def add(self, block: SampleBlock) -> None:
+        if len(block) == 0:
+            if block.rejected_frames or block.lost_samples:
+                self._blocks.append(block)
+                self._first_times.append(self._first_times[-1] if self._first_times else 0.0)
+            return
+        self._blocks.append(block)
+        self._first_times.append(float(block.sample_time_s[0]))
+
+    @property
+    def latest_sample_time(self) -> float | None:
+        for block in reversed(self._blocks):
+            if len(block):
+                return float(block.sample_time_s[-1])
+        return None
+
+    def first_sample_after(self, host_time_s: float) -> float | None:
+        """Sample time of the first sample that reached the host at or after ``host_time_s``."""
+        for block in self._blocks:
+            if len(block) and block.host_time_s[-1] >= host_time_s:
+                index = int(np.searchsorted(block.host_time_s, host_time_s))
+                return float(block.sample_time_s[index])
+        return None
+
+    def _span(self, start_s: float, end_s: float) -> list[SampleBlock]:
+        low = max(bisect.bisect_right(self._first_times, start_s) - 1, 0)
+        high = bisect.bisect_right(self._first_times, end_s)
+        return self._blocks[low:high]
+
+    def window(self, start_s: float, end_s: float) -> WindowSlice:
+        """Samples with ``start_s <= sample_time < end_s``."""
+        blocks = [b for b in self._span(start_s, end_s) if len(b)]
+        time = np.concatenate([b.sample_time_s for b in blocks])
+        chosen = (time >= start_s) & (time < end_s)
+        samples = WindowSamples(
+            sample_time_s=time[chosen],
+            specific_force=np.concatenate([b.specific_force for b in blocks])[chosen],
+            angular_rate=np.concatenate([b.angular_rate for b in blocks])[chosen],
+            temperature_c=np.concatenate([b.temperature_c for b in blocks])[chosen],
+        )
+        inside = self._span(start_s, end_s)
+        return WindowSlice(
+            samples=samples,
+            rejected_frames=sum(b.rejected_frames for b in inside),
+            lost_samples=sum(b.lost_samples for b in inside),
+        )
+
+    def clock(self, start_s: float, end_s: float) -> ClockMap:
+        """Clock map from the arrivals of the blocks around ``[start_s, end_s]``."""
+        blocks = [b for b in self._span(start_s, end_s) if len(b)]
+        sample = np.array([b.sample_time_s[-1] for b in blocks])
+        host = np.array([b.host_time_s[-1] for b in blocks])
+        return fit_clock(sample, host)
+
+    def release_before(self, sample_time_s: float) -> None:
+        """Drop blocks wholly before ``sample_time_s`` unless every block is kept."""
+        if self._keep_all:
+            return
+        keep = max(bisect.bisect_right(self._first_times, sample_time_s) - 2, 0)
+        del self._blocks[:keep]
+        del self._first_times[:keep]
+
+    def concatenated(self) -> dict[str, NDArray[np.float64] | NDArray[np.int64]]:
+        """Every kept sample, for the raw-data file."""
+        blocks = [b for b in self._blocks if len(b)]
+        if not blocks:
+            return {}
+        return {
+            "counter": np.concatenate([b.counter for b in blocks]),
+            "sample_time_s": np.concatenate([b.sample_time_s for b in blocks]),
+            "host_time_s": np.concatenate([b.host_time_s for b in blocks]),
+            "specific_force": np.concatenate([b.specific_force for b in blocks]),
+            "angular_rate": np.concatenate([b.angular_rate for b in blocks]),
+            "temperature_c": np.concatenate([b.temperature_c for b in blocks]),
+        }

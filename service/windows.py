@@ -1,0 +1,194 @@
+"""Reduce one recorded window to means and kinematic references: pure numpy.
+
+The time base is the IMU's sample clock. Vectors are in IMU axes, SI units;
+angles in degrees as read from the encoders.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from service import kinematics
+from service.kinematics import Geometry
+from service.records import Vector3, WindowKind
+from service.timing import ClockMap, OffsetEstimate, estimate_time_offset, unwrap_with_rate
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SlotKinematics:
+    """What turns encoder angles into a slot's references."""
+
+    geometry: Geometry
+    g_local: float
+    earth_rate_n: FloatArray
+    mounting: FloatArray
+    lever_arm_m: FloatArray
+
+
+@dataclass(frozen=True)
+class WindowSamples:
+    """The samples of one window: (n,) times and temperatures, (n, 3) vectors."""
+
+    sample_time_s: FloatArray
+    specific_force: FloatArray
+    angular_rate: FloatArray
+    temperature_c: FloatArray
+
+
+@dataclass(frozen=True)
+class TableTrack:
+    """Encoder readings taken during a window: host times (n,), angles and rates (n, 3)."""
+
+    host_time_s: FloatArray
+    position_deg: FloatArray
+    rate_deg_s: FloatArray
+
+
+@dataclass(frozen=True)
+class WindowReduction:
+    """The averaged window, ready to become a WindowRecord."""
+
+    kind: WindowKind
+    sample_count: int
+    duration_s: float
+    measured_specific_force: Vector3
+    measured_angular_rate: Vector3
+    specific_force_std: Vector3
+    angular_rate_std: Vector3
+    specific_force_standard_error: Vector3
+    angular_rate_standard_error: Vector3
+    reference_specific_force: Vector3
+    reference_angular_rate: Vector3
+    reference_rate_sigma: Vector3
+    start_position_deg: Vector3
+    mean_rate_deg_s: Vector3
+    temperature_c: float
+    time_offset: OffsetEstimate
+
+
+def _vector(values: FloatArray) -> Vector3:
+    x, y, z = (float(v) for v in values)
+    return (x, y, z)
+
+
+def _references(
+    context: SlotKinematics,
+    position_deg: FloatArray,
+    rate_deg_s: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per-sample specific force, angular rate and angular acceleration in IMU axes."""
+    geometry = context.geometry
+    gimbal = geometry.gimbal_angles_rad(position_deg)
+    gimbal_rate = geometry.gimbal_rates_rad(rate_deg_s)
+    attitude = kinematics.C_nb(geometry, gimbal)
+    table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rate)
+    table_accel = kinematics.body_angular_acceleration(
+        geometry, gimbal, gimbal_rate, np.zeros_like(gimbal_rate)
+    )
+    rate = kinematics.angular_rate_reference(attitude, context.earth_rate_n, table_rate)
+    force = kinematics.specific_force_body(
+        attitude, context.g_local, table_rate, table_accel, context.lever_arm_m
+    )
+    to_imu = context.mounting
+    return (
+        kinematics.to_imu_axes(force, to_imu),
+        kinematics.to_imu_axes(rate, to_imu),
+        kinematics.to_imu_axes(table_accel, to_imu),
+    )
+
+
+def _fit_trajectory(track: TableTrack, clock: ClockMap) -> tuple[float, FloatArray, FloatArray]:
+    """Constant-rate trajectory on the sample clock: (t_ref, angle at t_ref, rate).
+
+    The rate is the mean readback rate (precise, unlike reading times); the
+    angle at ``t_ref`` averages every reading. What the reading times get
+    wrong in common is left to the data-driven time offset.
+    """
+    time = clock.to_sample_time(track.host_time_s)
+    order = np.argsort(time)
+    time = time[order]
+    t_ref = float(np.mean(time))
+    rate = track.rate_deg_s[order].mean(axis=0)
+    angle = np.empty(3)
+    for axis in range(3):
+        unwrapped = unwrap_with_rate(
+            time, track.position_deg[order, axis], track.rate_deg_s[order, axis]
+        )
+        angle[axis] = np.mean(unwrapped - rate[axis] * (time - t_ref))
+    return t_ref, angle, rate
+
+
+def _affine_residual_std(reference: FloatArray, measured: FloatArray) -> FloatArray:
+    """Per-axis std of ``measured`` after the window's own affine fit to ``reference``."""
+    basis = np.column_stack([np.ones(len(reference)), reference])
+    coefficients = np.linalg.lstsq(basis, measured, rcond=None)[0]
+    residual = measured - basis @ coefficients
+    result: FloatArray = np.sqrt(np.sum(residual**2, axis=0) / max(len(reference) - 4, 1))
+    return result
+
+
+def reduce_window(
+    kind: WindowKind,
+    samples: WindowSamples,
+    track: TableTrack,
+    clock: ClockMap,
+    context: SlotKinematics,
+) -> WindowReduction:
+    """Average a window and compute the reference over exactly its samples."""
+    n = len(samples.sample_time_s)
+    if n < 10:
+        raise ValueError(f"window has only {n} samples")
+    if len(track.host_time_s) < 2:
+        raise ValueError("window has fewer than 2 encoder readings")
+    force_measured = samples.specific_force.mean(axis=0)
+    rate_measured = samples.angular_rate.mean(axis=0)
+    force_std = samples.specific_force.std(axis=0, ddof=1)
+    if kind == "static":
+        angles = np.unwrap(track.position_deg, period=360.0, axis=0).mean(axis=0)
+        position = np.broadcast_to(angles, (1, 3))
+        force, rate, _ = _references(context, position, np.zeros((1, 3)))
+        offset = OffsetEstimate(0.0, 0.0, float("inf"))
+        rate_std = samples.angular_rate.std(axis=0, ddof=1)
+        rate_sigma = np.zeros(3)
+        start_position, mean_rate = angles, np.zeros(3)
+    else:
+        t_ref, angle_ref, rate_fit = _fit_trajectory(track, clock)
+        since_ref = samples.sample_time_s - t_ref
+        rates = np.broadcast_to(rate_fit, (n, 3))
+
+        def predict(shift_s: float) -> tuple[FloatArray, FloatArray]:
+            position = angle_ref + np.outer(since_ref + shift_s, rate_fit)
+            _, rate_at, accel_at = _references(context, position, rates)
+            return rate_at, accel_at
+
+        offset = estimate_time_offset(samples.angular_rate, predict, clock.spread_s)
+        position = angle_ref + np.outer(since_ref + offset.offset_s, rate_fit)
+        force, rate, accel = _references(context, position, rates)
+        rate_std = _affine_residual_std(rate, samples.angular_rate)
+        rate_sigma = offset.sigma_s * np.abs(accel.mean(axis=0))
+        start_position, mean_rate = position[0], rate_fit
+    sqrt_n = np.sqrt(n)
+    duration = float(samples.sample_time_s[-1] - samples.sample_time_s[0])
+    return WindowReduction(
+        kind=kind,
+        sample_count=n,
+        duration_s=duration * n / max(n - 1, 1),
+        measured_specific_force=_vector(force_measured),
+        measured_angular_rate=_vector(rate_measured),
+        specific_force_std=_vector(force_std),
+        angular_rate_std=_vector(rate_std),
+        specific_force_standard_error=_vector(force_std / sqrt_n),
+        angular_rate_standard_error=_vector(rate_std / sqrt_n),
+        reference_specific_force=_vector(force.mean(axis=0)),
+        reference_angular_rate=_vector(rate.mean(axis=0)),
+        reference_rate_sigma=_vector(rate_sigma),
+        start_position_deg=_vector(start_position),
+        mean_rate_deg_s=_vector(mean_rate),
+        temperature_c=float(samples.temperature_c.mean()),
+        time_offset=offset,
+    )

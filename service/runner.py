@@ -20,6 +20,7 @@ from drivers.imu import Imu
 from drivers.turntable import Turntable
 from service import kinematics
 from service.calibrate import calibration_record
+from service.design import check_plan
 from service.profiles import Profile, predict_step_durations
 from service.records import CalibrationRecord
 from service.sequencer import Progress, RunAborted, Sequencer, SlotSetup, Timeouts
@@ -130,6 +131,10 @@ async def execute_run(
         station.slot_by_id(request.slot)
         if request.slot not in imus:
             raise RunError(f"slot {request.slot} has no IMU connection")
+    check = check_plan(profiles, station)
+    missing = [f"{triad}: no windows in the plan" for triad, d in check.triads.items() if d is None]
+    if check.errors or missing:
+        raise RunError("plan refused: " + "; ".join(check.errors + missing))
     step_timeouts = [predict_step_durations(p, station.turntable.limits) for p in profiles]
     for request in requests:
         store.add_unit(request.serial, request.part, request.lot)
@@ -186,7 +191,11 @@ async def execute_run(
     if station.store.keep_raw and raw_dir is not None:
         raw_path = raw_dir / f"run-{run_id}.npz"
         store.set_run_raw(run_id, str(raw_path), _write_raw(raw_path, sequencer))
-    result.calibrations = solve_run(store, run_id)
+    try:
+        result.calibrations = solve_run(store, run_id)
+    except Exception as error:
+        store.set_run_status(run_id, "failed", f"solve failed: {error}")
+        raise RunError(f"run {run_id}: solve failed: {error}") from error
     store.set_run_status(run_id, "completed")
     result.wall_s = time.monotonic() - started
     result.dwell_s = sequencer.stats.dwell_s

@@ -156,7 +156,7 @@ class Sequencer:
                 raise InterlockFault("interlock fault during a window")
             for setup in self.slots:
                 if setup.slot not in targets:
-                    first = self.streams[setup.slot].first_sample_after(complete_host)
+                    first = self.streams[setup.slot].sample_time_at(complete_host)
                     if first is not None:
                         targets[setup.slot] = (first + settle, first + settle + dwell)
             fractions = [
@@ -221,8 +221,8 @@ class Sequencer:
             start_position_deg=reduction.start_position_deg,
             mean_rate_deg_s=reduction.mean_rate_deg_s,
             temperature_c=reduction.temperature_c,
-            time_offset_s=reduction.time_offset.offset_s,
-            time_offset_sigma_s=reduction.time_offset.sigma_s,
+            time_offset_s=reduction.time_base.offset_s,
+            time_offset_sigma_s=reduction.time_base.offset_sigma_s,
             rejected_frames=sliced.rejected_frames,
             lost_samples=sliced.lost_samples,
         )

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site, parameter_truth
+from drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
 from service import kinematics
 from service.kinematics import mounting_matrix
 from service.station import StationConfig
@@ -53,5 +53,5 @@ def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
 
 
 def bench_truths(bench: SimBench) -> dict[int, dict[str, float]]:
-    """The 24 true parameters of every simulated unit, by slot."""
-    return {slot: parameter_truth(bench.truth(slot)) for slot in bench.slots}
+    """The 24 true parameters of every simulated unit, by slot (biases as run means)."""
+    return {slot: bench.run_truth(slot) for slot in bench.slots}

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.imu import SampleBlock
-from service.timing import ClockMap, fit_clock
+from service.timing import ClockMap, TimingError, fit_clock
 from service.windows import WindowSamples
 
 FloatArray = NDArray[np.float64]
@@ -51,13 +51,22 @@ class SlotStream:
                 return float(block.sample_time_s[-1])
         return None
 
-    def first_sample_after(self, host_time_s: float) -> float | None:
-        """Sample time of the first sample that reached the host at or after ``host_time_s``."""
-        for block in self._blocks:
-            if len(block) and block.host_time_s[-1] >= host_time_s:
-                index = int(np.searchsorted(block.host_time_s, host_time_s))
-                return float(block.sample_time_s[index])
-        return None
+    def sample_time_at(self, host_time_s: float) -> float | None:
+        """The sample-clock time of a host instant, once a later sample has arrived.
+
+        Mapped through the clock fitted to the recent arrivals, so that samples
+        still in flight at that instant (link latency, buffering) are not
+        mistaken for later ones.
+        """
+        latest = self.latest_sample_time
+        if latest is None or self._blocks[-1].host_time_s[-1] < host_time_s:
+            return None
+        recent = latest - 30.0
+        try:
+            mapped = float(self.clock(recent, latest).to_sample_time(np.array([host_time_s]))[0])
+        except TimingError:
+            return None
+        return mapped if mapped <= latest else None
 
     def _span(self, start_s: float, end_s: float) -> list[SampleBlock]:
         low = max(bisect.bisect_right(self._first_times, start_s) - 1, 0)

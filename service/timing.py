@@ -66,16 +66,26 @@ def fit_clock(sample_time_s: FloatArray, host_time_s: FloatArray) -> ClockMap:
 
 
 @dataclass(frozen=True)
-class OffsetEstimate:
-    """Time shift (s, sample clock) to add to the table trajectory's time base."""
+class TimeBase:
+    """Correction of the trajectory's time base on the sample clock.
+
+    The table's trajectory is evaluated at ``tau * (1 + scale) + offset_s``
+    for ``tau`` = sample time minus the window's reference time: ``offset_s``
+    is what the clocks got wrong in common, ``scale`` the IMU clock's rate
+    error against the table's. ``covariance`` is that of (offset_s, scale).
+    """
 
     offset_s: float
-    sigma_s: float
-    data_sigma_s: float
+    scale: float
+    covariance: FloatArray
+
+    @property
+    def offset_sigma_s(self) -> float:
+        return float(np.sqrt(self.covariance[0, 0]))
 
 
-Prediction = Callable[[float], tuple[FloatArray, FloatArray]]
-"""dt -> (predicted rate (n, 3), its time derivative (n, 3)) with the trajectory shifted by dt."""
+Prediction = Callable[[float, float], tuple[FloatArray, FloatArray]]
+"""(offset, scale) -> (predicted rate (n, 3), its time derivative (n, 3))."""
 
 
 def _projector_residual(basis: FloatArray, columns: FloatArray) -> FloatArray:
@@ -85,49 +95,46 @@ def _projector_residual(basis: FloatArray, columns: FloatArray) -> FloatArray:
     return result
 
 
-def estimate_time_offset(
+def estimate_time_base(
     measured_rate: FloatArray,
+    tau_s: FloatArray,
     predict: Prediction,
-    prior_sigma_s: float,
-    iterations: int = 8,
-) -> OffsetEstimate:
-    """Common time shift between a rate trajectory and the measured rates.
+    prior_offset_sigma_s: float,
+    prior_scale_sigma: float = 1e-4,
+    iterations: int = 10,
+) -> TimeBase:
+    """Time offset and clock-rate error between a rate trajectory and measured rates.
 
-    Model per window: ``y(t) = K w(t + dt) + b`` with K and b free (they are
-    the window's own, so scale and misalignment do not bias dt). Gauss-Newton
-    on dt, then combined with the clock prior ``0 +- prior_sigma_s``.
+    Model per window: ``y(t) = K w(tau (1 + scale) + offset) + b`` with K and b
+    the window's own (so scale and misalignment errors of the IMU cannot bias
+    the time base). Gauss-Newton with Gaussian priors ``0 +- prior sigma``.
     """
     measured = np.asarray(measured_rate, dtype=float)
+    tau = np.asarray(tau_s, dtype=float)
     n = len(measured)
-    offset = 0.0
-    data_sigma = np.inf
+    state = np.zeros(2)
+    prior_variances = np.array([prior_offset_sigma_s**2, prior_scale_sigma**2])
+    prior_information = np.diag(1.0 / prior_variances)
+    covariance = np.diag(prior_variances)
     for _ in range(iterations):
-        rate, rate_derivative = predict(offset)
+        rate, rate_derivative = predict(float(state[0]), float(state[1]))
         basis = np.column_stack([np.ones(n), rate])
-        derivative_residual = _projector_residual(basis, rate_derivative)
-        measured_residual = _projector_residual(basis, measured)
-        information = float(np.sum(derivative_residual**2))
-        if information <= 0:
-            return OffsetEstimate(0.0, prior_sigma_s, np.inf)
-        step = float(np.sum(derivative_residual * measured_residual)) / information
-        noise = float(
-            np.sqrt(np.sum((measured_residual - step * derivative_residual) ** 2) / (3 * n - 13))
-        )
-        data_sigma = noise / np.sqrt(information)
-        step = float(np.clip(step, -0.1, 0.1))
-        offset += step
-        if abs(step) < 1e-3 * data_sigma:
+        columns = np.column_stack([rate_derivative, rate_derivative * tau[:, None]])
+        sensitivity = _projector_residual(basis, columns)
+        residual = _projector_residual(basis, measured).T.ravel()
+        jacobian = np.column_stack([sensitivity[:, :3].T.ravel(), sensitivity[:, 3:].T.ravel()])
+        data_step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
+        misfit = residual - jacobian @ data_step
+        noise_variance = float(misfit @ misfit) / max(3 * n - 14, 1)
+        information = jacobian.T @ jacobian / noise_variance + prior_information
+        covariance = np.asarray(np.linalg.inv(information), dtype=np.float64)
+        gradient = jacobian.T @ residual / noise_variance - prior_information @ state
+        step = covariance @ gradient
+        step[0] = np.clip(step[0], -0.1, 0.1)
+        state = state + step
+        if abs(step[0]) < 1e-3 * np.sqrt(covariance[0, 0]):
             break
-    if not np.isfinite(data_sigma) or data_sigma <= 0:
-        return OffsetEstimate(0.0, prior_sigma_s, float(data_sigma))
-    prior_weight = 1.0 / prior_sigma_s**2 if prior_sigma_s > 0 else np.inf
-    data_weight = 1.0 / data_sigma**2
-    if np.isinf(prior_weight):
-        return OffsetEstimate(0.0, 0.0, float(data_sigma))
-    combined = offset * data_weight / (data_weight + prior_weight)
-    return OffsetEstimate(
-        float(combined), float(1.0 / np.sqrt(data_weight + prior_weight)), float(data_sigma)
-    )
+    return TimeBase(float(state[0]), float(state[1]), covariance)
 
 
 def unwrap_with_rate(

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from service import kinematics
 from service.kinematics import Geometry
 from service.records import Vector3, WindowKind
-from service.timing import ClockMap, OffsetEstimate, estimate_time_offset, unwrap_with_rate
+from service.timing import ClockMap, TimeBase, estimate_time_base, unwrap_with_rate
 
 FloatArray = NDArray[np.float64]
 
@@ -68,7 +68,7 @@ class WindowReduction:
     start_position_deg: Vector3
     mean_rate_deg_s: Vector3
     temperature_c: float
-    time_offset: OffsetEstimate
+    time_base: TimeBase
 
 
 def _vector(values: FloatArray) -> Vector3:
@@ -152,25 +152,31 @@ def reduce_window(
         angles = np.unwrap(track.position_deg, period=360.0, axis=0).mean(axis=0)
         position = np.broadcast_to(angles, (1, 3))
         force, rate, _ = _references(context, position, np.zeros((1, 3)))
-        offset = OffsetEstimate(0.0, 0.0, float("inf"))
+        time_base = TimeBase(0.0, 0.0, np.zeros((2, 2)))
         rate_std = samples.angular_rate.std(axis=0, ddof=1)
         rate_sigma = np.zeros(3)
         start_position, mean_rate = angles, np.zeros(3)
     else:
         t_ref, angle_ref, rate_fit = _fit_trajectory(track, clock)
-        since_ref = samples.sample_time_s - t_ref
+        tau = samples.sample_time_s - t_ref
         rates = np.broadcast_to(rate_fit, (n, 3))
 
-        def predict(shift_s: float) -> tuple[FloatArray, FloatArray]:
-            position = angle_ref + np.outer(since_ref + shift_s, rate_fit)
-            _, rate_at, accel_at = _references(context, position, rates)
+        def trajectory(offset_s: float, scale: float) -> FloatArray:
+            return angle_ref + np.outer(tau * (1.0 + scale) + offset_s, rate_fit)
+
+        def predict(offset_s: float, scale: float) -> tuple[FloatArray, FloatArray]:
+            _, rate_at, accel_at = _references(context, trajectory(offset_s, scale), rates)
             return rate_at, accel_at
 
-        offset = estimate_time_offset(samples.angular_rate, predict, clock.spread_s)
-        position = angle_ref + np.outer(since_ref + offset.offset_s, rate_fit)
+        time_base = estimate_time_base(samples.angular_rate, tau, predict, clock.spread_s)
+        position = trajectory(time_base.offset_s, time_base.scale)
         force, rate, accel = _references(context, position, rates)
         rate_std = _affine_residual_std(rate, samples.angular_rate)
-        rate_sigma = offset.sigma_s * np.abs(accel.mean(axis=0))
+        # Sensitivity of the window-mean reference to (offset, scale), per axis.
+        sensitivity = np.stack([accel.mean(axis=0), (accel * tau[:, None]).mean(axis=0)], axis=-1)
+        rate_sigma = np.sqrt(
+            np.einsum("ai,ij,aj->a", sensitivity, time_base.covariance, sensitivity)
+        )
         start_position, mean_rate = position[0], rate_fit
     sqrt_n = np.sqrt(n)
     duration = float(samples.sample_time_s[-1] - samples.sample_time_s[0])
@@ -190,5 +196,5 @@ def reduce_window(
         start_position_deg=_vector(start_position),
         mean_rate_deg_s=_vector(mean_rate),
         temperature_c=float(samples.temperature_c.mean()),
-        time_offset=offset,
+        time_base=time_base,
     )

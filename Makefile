@@ -1,0 +1,27 @@
+# Two entry points; each creates its own virtual environment on first use.
+VENV ?= .venv
+PYTHON ?= python3
+BIN := $(VENV)/bin
+
+.PHONY: demo test bench clean
+
+$(BIN)/turncal: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $@
+
+demo: $(BIN)/turncal
+	$(BIN)/turncal demo --db $(VENV)/demo.sqlite
+
+test: $(BIN)/turncal
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+	$(BIN)/pytest
+
+bench: $(BIN)/turncal
+	$(BIN)/python bench/bench_demo.py
+
+clean:
+	rm -rf $(VENV)

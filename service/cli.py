@@ -1,0 +1,308 @@
+"""``turncal``: the command line (contract in DESIGN.md section 8)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from service import sequencer
+from service.demo import run_demo
+from service.design import NoiseSpec, NoiseSpecError, check_plan
+from service.profiles import ProfileError, load_profile
+from service.runner import RunError, RunResult, SlotRequest, execute_run, solve_run
+from service.simulated import bench_truths, build_bench
+from service.solver import SolverError
+from service.station import StationConfig, StationConfigError, default_sim_station, load_station
+from service.store import Store, StoreError
+from service.units import report_scale, report_value
+
+app = typer.Typer(help="Turntable automation and data acquisition for MEMS IMU calibration.")
+profile_app = typer.Typer(help="Motion profiles.")
+app.add_typer(profile_app, name="profile")
+console = Console()
+errors = Console(stderr=True)
+
+KNOWN_ERRORS = (
+    StationConfigError,
+    ProfileError,
+    StoreError,
+    RunError,
+    SolverError,
+    NoiseSpecError,
+    ValueError,
+)
+
+DbOption = Annotated[str | None, typer.Option("--db", help="SQLite path or database URL.")]
+
+
+def default_db() -> Path:
+    """``$XDG_DATA_HOME/turncal/turncal.sqlite`` (``~/.local/share`` when unset)."""
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "turncal" / "turncal.sqlite"
+
+
+@contextmanager
+def opened_store(db: str | None) -> Iterator[tuple[Store, Path | None]]:
+    """The store and the folder for raw-sample files (None for a database URL)."""
+    target = db or str(default_db())
+    store = Store.open(target)
+    raw_dir = None if "://" in target else Path(target).resolve().parent / "raw"
+    try:
+        yield store, raw_dir
+    finally:
+        store.close()
+
+
+def fail(message: str) -> None:
+    errors.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+def guarded(action: Callable[[], None]) -> None:
+    """Run a command body; known errors become a one-line message and exit code 2."""
+    try:
+        action()
+    except KNOWN_ERRORS as error:
+        fail(str(error))
+
+
+def progress_printer(progress: Progress) -> Callable[[sequencer.Progress], None]:
+    task = progress.add_task("starting", total=1.0)
+
+    def update(event: sequencer.Progress) -> None:
+        done = (event.step - 1 + event.window_fraction) / event.steps
+        label = f"{event.profile} step {event.step}/{event.steps} {event.phase}"
+        progress.update(task, completed=done, description=label)
+
+    return update
+
+
+def progress_bar() -> Progress:
+    return Progress(
+        TextColumn("{task.description:<40}"), BarColumn(), TimeElapsedColumn(), console=console
+    )
+
+
+def print_units(result: RunResult, truths: dict[int, dict[str, float]] | None) -> None:
+    """A table per unit: true value, estimate, 1-sigma, normalised error (report units)."""
+    for slot, record in sorted(result.calibrations.items()):
+        table = Table(title=f"slot {slot}  serial {record.serial}  v{record.version}")
+        for column in ("parameter", "unit", "true", "estimate", "1-sigma", "(est-true)/sigma"):
+            table.add_column(column, justify="right")
+        for name, value in record.params.items():
+            factor, unit = report_scale(name)
+            true = truths[slot][name] if truths else None
+            cells = [name, unit]
+            cells.append("" if true is None else f"{report_value(name, true):.3f}")
+            cells += [f"{report_value(name, value.estimate):.3f}", f"{value.sigma * factor:.3f}"]
+            cells.append("" if true is None else f"{(value.estimate - true) / value.sigma:+.2f}")
+            table.add_row(*cells)
+        console.print(table)
+        rms, condition = record.residual_rms, record.condition
+        console.print(
+            f"residual RMS: accel {rms['accel'] * 1e3 / 9.80665:.4f} mg, "
+            f"gyro {rms['gyro'] * 180 / 3.141592653589793 * 3600:.3f} deg/h; "
+            f"condition: accel {condition['accel']:.2f}, gyro {condition['gyro']:.2f}"
+        )
+
+
+def write_json(path: Path | None, payload: dict[str, Any]) -> None:
+    if path is not None:
+        path.write_text(json.dumps(payload, indent=2), encoding="utf-8")
+
+
+@app.command()
+def demo(
+    speed: Annotated[float, typer.Option(help="Simulated-bench speed-up over real time.")] = 100.0,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the result here.")] = None,
+    db: DbOption = None,
+) -> None:
+    """Calibrate two simulated units with paper-accel-72 and paper-gyro-21."""
+
+    def body() -> None:
+        with opened_store(db) as (store, raw_dir), progress_bar() as progress:
+            result, truths = asyncio.run(
+                run_demo(store, raw_dir, speed, progress_printer(progress))
+            )
+        print_units(result, truths)
+        worst = max(
+            abs(v.estimate - truths[slot][name]) / v.sigma
+            for slot, record in result.calibrations.items()
+            for name, v in record.params.items()
+        )
+        console.print(
+            f"run {result.run_id}: worst |error|/sigma {worst:.2f}; "
+            f"wall time {result.wall_s:.1f} s "
+            f"for {result.dwell_s:.0f} s of windows ({result.samples} samples)"
+        )
+        write_json(json_out, result.as_json(truths) | {"wall_s": result.wall_s})
+
+    guarded(body)
+
+
+@profile_app.command("check")
+def profile_check(
+    profiles: Annotated[list[str], typer.Argument(help="Profile names or YAML files.")],
+    imu_noise: Annotated[
+        str, typer.Option("--imu-noise", help="e.g. accel_ug=100,gyro_dps=0.005 (per sqrt(Hz)).")
+    ] = "",
+    config: Annotated[Path | None, typer.Option(help="Station TOML (limits, site).")] = None,
+) -> None:
+    """Predict rank, condition, parameter sigmas and run time before anything moves."""
+
+    def body() -> None:
+        station = load_station(config) if config else default_sim_station()
+        plan = [load_profile(name) for name in profiles]
+        check = check_plan(plan, station, NoiseSpec.parse(imu_noise))
+        for triad, design in check.triads.items():
+            if design is None:
+                console.print(f"{triad}: not calibrated by this plan (no rows)")
+                continue
+            console.print(
+                f"{triad}: {design.rows} windows, rank {design.rank}, "
+                f"condition {design.condition:.2f}"
+            )
+            if design.sigma:
+                table = Table("parameter", "predicted 1-sigma", "unit")
+                for name, sigma in design.sigma.items():
+                    table.add_row(name, f"{sigma:.4g}", report_scale(name)[1])
+                console.print(table)
+        console.print(
+            f"total run time {check.total_time_s / 60:.1f} min ({check.dwell_s / 60:.1f} min dwell)"
+        )
+        if check.errors:
+            for problem in check.errors:
+                errors.print(f"[red]rejected:[/red] {problem}", highlight=False)
+            raise typer.Exit(1)
+
+    guarded(body)
+
+
+def parse_serials(serials: list[str]) -> dict[int, str]:
+    parsed: dict[int, str] = {}
+    for item in serials:
+        slot, _, serial = item.partition("=")
+        if not slot.isdigit() or not serial:
+            raise ValueError(f"--serial {item!r}: expected SLOT=SERIAL, e.g. 1=0388A1F2")
+        if int(slot) in parsed:
+            raise ValueError(f"--serial: slot {slot} given twice")
+        parsed[int(slot)] = serial
+    return parsed
+
+
+def station_for(config: Path | None, slots: dict[int, str]) -> StationConfig:
+    """The station file, or the simulated bench with as many slots as requested."""
+    return load_station(config) if config is not None else default_sim_station(max(slots))
+
+
+@app.command()
+def run(
+    profile: Annotated[list[str], typer.Option("--profile", help="Profile (repeatable).")],
+    serial: Annotated[list[str], typer.Option("--serial", help="SLOT=SERIAL (repeatable).")],
+    config: Annotated[Path | None, typer.Option(help="Station TOML.")] = None,
+    turntable: Annotated[str | None, typer.Option(help="DRIVER+URL override.")] = None,
+    imu: Annotated[list[str] | None, typer.Option(help="SLOT=FORMAT+URL override.")] = None,
+    lot: Annotated[str, typer.Option(help="Lot of the units.")] = "",
+    part: Annotated[str, typer.Option(help="Part number of the units.")] = "",
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the result here.")] = None,
+    db: DbOption = None,
+) -> None:
+    """Calibrate the units in the given slots (simulated bench in this version)."""
+
+    def body() -> None:
+        serials = parse_serials(serial)
+        station = station_for(config, serials)
+        if turntable or imu or station.turntable.driver != "sim":
+            raise RunError(
+                "this version drives only the simulated bench (driver 'sim'); "
+                "the ACL, Modbus and CANopen drivers are not built yet"
+            )
+        plan = [load_profile(name) for name in profile]
+        requests = [SlotRequest(slot, s, lot, part) for slot, s in sorted(serials.items())]
+        bench = build_bench(station, serials)
+        with opened_store(db) as (store, raw_dir), progress_bar() as progress:
+            result = asyncio.run(
+                execute_run(
+                    station,
+                    store,
+                    bench.turntable(station.turntable.timeout_s),
+                    {slot: bench.imu(slot) for slot in bench.slots},
+                    requests,
+                    plan,
+                    raw_dir=raw_dir,
+                    on_progress=progress_printer(progress),
+                )
+            )
+        truths = bench_truths(bench)
+        print_units(result, truths)
+        write_json(json_out, result.as_json(truths))
+
+    guarded(body)
+
+
+@app.command()
+def solve(run_id: int, db: DbOption = None) -> None:
+    """Solve a stored run again: a new calibration version for each of its units."""
+
+    def body() -> None:
+        with opened_store(db) as (store, _):
+            for slot, record in solve_run(store, run_id).items():
+                console.print(f"slot {slot}: unit {record.serial} calibration v{record.version}")
+
+    guarded(body)
+
+
+@app.command()
+def units(
+    lot: Annotated[str | None, typer.Option(help="Only this lot.")] = None, db: DbOption = None
+) -> None:
+    """List units with their active calibration version."""
+
+    def body() -> None:
+        with opened_store(db) as (store, _):
+            table = Table("serial", "part", "lot", "active version")
+            for unit in store.units(lot):
+                history = store.history(unit["serial"])
+                active = next(
+                    (r.version for r in history if r.id == unit.get("active_calibration_id")), None
+                )
+                active = active or (store.calibration(unit["serial"]).version if history else None)
+                table.add_row(unit["serial"], unit["part"], unit["lot"], str(active or "-"))
+            console.print(table)
+
+    guarded(body)
+
+
+@app.command()
+def show(serial: str, db: DbOption = None) -> None:
+    """A unit's calibration history (versions, runs, the active one)."""
+
+    def body() -> None:
+        with opened_store(db) as (store, _):
+            history = store.history(serial)
+            if not history:
+                raise StoreError(f"unit {serial} has no calibration")
+            active = store.calibration(serial).version
+            table = Table("version", "run", "created", "solver", "profile hash", "active")
+            for record in history:
+                table.add_row(
+                    str(record.version),
+                    str(record.run_id),
+                    record.created_at,
+                    record.solver_version,
+                    record.profile_hash[:12],
+                    "*" if record.version == active else "",
+                )
+            console.print(table)
+
+    guarded(body)

@@ -1,0 +1,461 @@
+"""The persistent store: units, runs and their slots, windows, calibration versions.
+
+SQLAlchemy Core only, so that PostgreSQL can take over from the embedded
+SQLite file. Every public method is one transaction: it either happens whole
+or not at all, and every failure surfaces as a one-line StoreError.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import re
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from sqlalchemy import JSON, Engine, Float, Integer, func, insert, select, update
+from sqlalchemy.engine import URL, Connection, RowMapping, make_url
+from sqlalchemy.exc import DBAPIError, SQLAlchemyError
+
+from service.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from service.store.migrations import SchemaVersionError, schema_version, upgrade
+from service.store.schema import (
+    active_calibrations,
+    begin_write,
+    calibrations,
+    create_store_engine,
+    run_slots,
+    runs,
+    units,
+    utc_now,
+    windows,
+)
+
+RUN_STATUSES = (
+    "queued",
+    "running",
+    "pausing",
+    "paused",
+    "aborting",
+    "aborted",
+    "completed",
+    "failed",
+    "interrupted",
+)
+ACTIVE_STATUSES = ("queued", "running", "pausing", "paused", "aborting")
+TERMINAL_STATUSES = ("aborted", "completed", "failed", "interrupted")
+
+_PASSWORD = re.compile(r"(://[^/@:]*:)[^/@]*@")  # the password in a URL, hidden in messages
+_WINDOW_VECTORS = tuple(c.name for c in windows.columns if isinstance(c.type, JSON))
+
+
+class StoreError(Exception):
+    """A store operation failed; the message is one line and says what failed."""
+
+
+class Store:
+    """Access to one database; open it with ``Store.open``."""
+
+    def __init__(self, engine: Engine) -> None:
+        self._engine = engine
+
+    @classmethod
+    def open(cls, target: str | Path) -> Store:
+        """Open a store at a file path or a SQLAlchemy URL, creating or upgrading it."""
+        text = str(target)
+        shown = _PASSWORD.sub(r"\1***@", text)
+        engine: Engine | None = None
+        try:
+            if "://" in text:
+                url = make_url(text)
+            else:
+                path = Path(target)
+                if path.is_dir():
+                    raise StoreError(f"cannot open store at {shown}: it is a directory")
+                path.parent.mkdir(parents=True, exist_ok=True)
+                url = URL.create("sqlite", database=str(path))
+            engine = create_store_engine(url)
+            upgrade(engine)
+            _check_writable(engine)
+        except (ImportError, OSError, SQLAlchemyError, SchemaVersionError) as exc:
+            if engine is not None:
+                engine.dispose()
+            raise StoreError(f"cannot open store at {shown}: {_reason(exc)}") from exc
+        return cls(engine)
+
+    def close(self) -> None:
+        """Release every pooled connection."""
+        self._engine.dispose()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- units ---------------------------------------------------------------
+
+    def add_unit(self, serial: str, part: str, lot: str) -> None:
+        """Register a unit, or update the part and lot of a known one."""
+        with self._write(f"add unit {serial}") as conn:
+            changed = conn.execute(
+                update(units).where(units.c.serial == serial).values(part=part, lot=lot)
+            )
+            if changed.rowcount == 0:
+                conn.execute(
+                    insert(units).values(serial=serial, part=part, lot=lot, created_at=utc_now())
+                )
+
+    def unit(self, serial: str) -> dict[str, Any] | None:
+        """The unit with this serial, or None."""
+        with self._read(f"read unit {serial}") as conn:
+            row = conn.execute(select(units).where(units.c.serial == serial)).mappings().first()
+        return None if row is None else dict(row)
+
+    def units(self, lot: str | None = None) -> list[dict[str, Any]]:
+        """All units, or those of one lot, ordered by serial."""
+        query = select(units).order_by(units.c.serial)
+        if lot is not None:
+            query = query.where(units.c.lot == lot)
+        with self._read("list units") as conn:
+            return [dict(row) for row in conn.execute(query).mappings()]
+
+    # -- runs ----------------------------------------------------------------
+
+    def create_run(
+        self,
+        station: str,
+        profiles: list[dict[str, Any]],
+        profile_hash: str,
+        config: dict[str, Any],
+        slots: list[tuple[int, str, str, str]],
+    ) -> int:
+        """Queue a run; ``slots`` are (slot, serial, lot, part) of registered units."""
+        if not slots:
+            raise StoreError("cannot create run: no slots")
+        for position, name in ((0, "slot"), (1, "serial")):
+            values = [entry[position] for entry in slots]
+            if len(set(values)) != len(values):
+                raise StoreError(f"cannot create run: a {name} appears twice in {values}")
+        with self._write(f"create run on {station}") as conn:
+            serials = [serial for _, serial, _, _ in slots]
+            known = set(conn.scalars(select(units.c.serial).where(units.c.serial.in_(serials))))
+            missing = [serial for serial in serials if serial not in known]
+            if missing:
+                raise StoreError(f"unknown unit serial {', '.join(missing)}")
+            new_run = insert(runs).values(
+                station=station,
+                status="queued",
+                profiles=profiles,
+                profile_hash=profile_hash,
+                config=config,
+                created_at=utc_now(),
+            )
+            run_id: int = conn.execute(new_run.returning(runs.c.id)).scalar_one()
+            conn.execute(
+                insert(run_slots),
+                [
+                    {"run_id": run_id, "slot": slot, "serial": serial, "lot": lot, "part": part}
+                    for slot, serial, lot, part in slots
+                ],
+            )
+        return run_id
+
+    def set_run_status(self, run_id: int, status: str, reason: str | None = None) -> None:
+        """Move a run to ``status``; ``reason`` describes the new state.
+
+        The first move to "running" stamps started_at; a terminal state stamps
+        ended_at, and any other state (a resumed run) clears it.
+        """
+        if status not in RUN_STATUSES:
+            raise StoreError(f"unknown run status {status!r}")
+        now = utc_now()
+        values: dict[str, Any] = {
+            "status": status,
+            "reason": reason,
+            "ended_at": now if status in TERMINAL_STATUSES else None,
+        }
+        if status == "running":
+            values["started_at"] = func.coalesce(runs.c.started_at, now)
+        self._update_run(run_id, values, f"set status of run {run_id}")
+
+    def set_run_raw(self, run_id: int, raw_path: str, raw_sha256: str) -> None:
+        """Record where the run's raw data file is and its SHA-256."""
+        values = {"raw_path": raw_path, "raw_sha256": raw_sha256}
+        self._update_run(run_id, values, f"set raw data of run {run_id}")
+
+    def run(self, run_id: int) -> dict[str, Any]:
+        """The run with its ``slots``; StoreError if unknown."""
+        found = self._runs(runs.c.id == run_id)
+        if not found:
+            raise StoreError(f"unknown run {run_id}")
+        return found[0]
+
+    def runs(self, station: str | None = None, status: str | None = None) -> list[dict[str, Any]]:
+        """Runs, optionally of one station and/or status, ordered by id."""
+        conditions = []
+        if station is not None:
+            conditions.append(runs.c.station == station)
+        if status is not None:
+            conditions.append(runs.c.status == status)
+        return self._runs(*conditions)
+
+    def running_run(self, station: str) -> dict[str, Any] | None:
+        """The station's newest run that is queued or in progress, or None."""
+        found = self._runs(runs.c.station == station, runs.c.status.in_(ACTIVE_STATUSES))
+        return found[-1] if found else None
+
+    # -- windows -------------------------------------------------------------
+
+    def add_window(self, record: WindowRecord) -> int:
+        """Commit one window (its ``id`` is ignored) and return its new id."""
+        what = f"window {record.sequence} of run {record.run_id} slot {record.slot}"
+        try:
+            row = _window_row(record)
+        except ValueError as exc:
+            raise StoreError(f"cannot store {what}: {exc}") from exc
+        with self._write(f"store {what}") as conn:
+            slot = select(run_slots.c.slot).where(
+                run_slots.c.run_id == record.run_id, run_slots.c.slot == record.slot
+            )
+            if conn.execute(slot).first() is None:
+                raise StoreError(f"cannot store {what}: run {record.run_id} has no such slot")
+            duplicate = select(windows.c.id).where(
+                windows.c.run_id == record.run_id,
+                windows.c.slot == record.slot,
+                windows.c.sequence == record.sequence,
+            )
+            if conn.execute(duplicate).first() is not None:
+                raise StoreError(f"{what} is already stored")
+            new_id: int = conn.execute(
+                insert(windows).values(row).returning(windows.c.id)
+            ).scalar_one()
+            return new_id
+
+    def windows(self, run_id: int, slot: int | None = None) -> list[WindowRecord]:
+        """The run's windows, or one slot's, ordered by sequence (then slot)."""
+        query = select(windows).where(windows.c.run_id == run_id)
+        if slot is not None:
+            query = query.where(windows.c.slot == slot)
+        query = query.order_by(windows.c.sequence, windows.c.slot)
+        with self._read(f"read windows of run {run_id}") as conn:
+            rows = conn.execute(query).mappings().all()
+        return [_window(row) for row in rows]
+
+    # -- calibrations --------------------------------------------------------
+
+    def add_calibration(self, record: CalibrationRecord) -> CalibrationRecord:
+        """Store the next version of the unit's calibration and make it active.
+
+        ``record.version``, ``created_at`` and ``id`` are ignored and assigned
+        here. The unit must have been in the run, and every window id must be
+        one of the unit's windows.
+        """
+        serial = record.serial
+        try:
+            row = _calibration_row(record)
+        except ValueError as exc:
+            raise StoreError(f"cannot store calibration of unit {serial}: {exc}") from exc
+        with self._write(f"store calibration of unit {serial}") as conn:
+            _require_unit(conn, serial)
+            in_run = select(run_slots.c.slot).where(
+                run_slots.c.run_id == record.run_id, run_slots.c.serial == serial
+            )
+            if conn.execute(in_run).first() is None:
+                raise StoreError(f"unit {serial} was not in run {record.run_id}")
+            own = (
+                select(windows.c.id)
+                .join(run_slots)
+                .where(windows.c.id.in_(row["window_ids"]), run_slots.c.serial == serial)
+            )
+            stray = sorted(set(row["window_ids"]) - set(conn.scalars(own)))
+            if stray:
+                raise StoreError(f"windows {stray} are not windows of unit {serial}")
+            latest = select(func.max(calibrations.c.version)).where(calibrations.c.serial == serial)
+            row["version"] = (conn.execute(latest).scalar() or 0) + 1
+            row["created_at"] = utc_now()
+            new = insert(calibrations).values(row).returning(calibrations.c.id)
+            row["id"] = conn.execute(new).scalar_one()
+            _activate(conn, serial, row["id"])
+        return _calibration(row)
+
+    def calibration(self, serial: str, version: int | None = None) -> CalibrationRecord:
+        """One version of the unit's calibration; the active one if ``version`` is None."""
+        with self._read(f"read calibration of unit {serial}") as conn:
+            _require_unit(conn, serial)
+            if version is None:
+                query = select(calibrations).join(
+                    active_calibrations,
+                    active_calibrations.c.calibration_id == calibrations.c.id,
+                )
+                missing = f"unit {serial} has no calibration"
+            else:
+                query = select(calibrations).where(calibrations.c.version == version)
+                missing = f"unit {serial} has no version {version}"
+            query = query.where(calibrations.c.serial == serial)
+            row = conn.execute(query).mappings().first()
+        if row is None:
+            raise StoreError(missing)
+        return _calibration(row)
+
+    def history(self, serial: str) -> list[CalibrationRecord]:
+        """Every calibration version of the unit, oldest first."""
+        query = (
+            select(calibrations)
+            .where(calibrations.c.serial == serial)
+            .order_by(calibrations.c.version)
+        )
+        with self._read(f"read calibrations of unit {serial}") as conn:
+            _require_unit(conn, serial)
+            return [_calibration(row) for row in conn.execute(query).mappings()]
+
+    # -- plumbing ------------------------------------------------------------
+
+    def _runs(self, *conditions: Any) -> list[dict[str, Any]]:
+        query = select(runs).where(*conditions).order_by(runs.c.id)
+        slots = (
+            select(run_slots)
+            .where(run_slots.c.run_id.in_(select(runs.c.id).where(*conditions)))
+            .order_by(run_slots.c.slot)
+        )
+        with self._read("read runs") as conn:
+            found = {row["id"]: {**row, "slots": []} for row in conn.execute(query).mappings()}
+            for slot in conn.execute(slots).mappings():
+                entry = dict(slot)
+                found[entry.pop("run_id")]["slots"].append(entry)
+        return list(found.values())
+
+    def _update_run(self, run_id: int, values: dict[str, Any], action: str) -> None:
+        with self._write(action) as conn:
+            if conn.execute(update(runs).where(runs.c.id == run_id).values(values)).rowcount == 0:
+                raise StoreError(f"unknown run {run_id}")
+
+    @contextmanager
+    def _read(self, action: str) -> Iterator[Connection]:
+        try:
+            with self._engine.connect() as conn:
+                yield conn
+        except SQLAlchemyError as exc:
+            raise StoreError(f"cannot {action}: {_reason(exc)}") from exc
+
+    @contextmanager
+    def _write(self, action: str) -> Iterator[Connection]:
+        try:
+            with begin_write(self._engine) as conn:
+                yield conn
+        except SQLAlchemyError as exc:
+            raise StoreError(f"cannot {action}: {_reason(exc)}") from exc
+
+
+def _check_writable(engine: Engine) -> None:
+    """Fail at open, not at the first window, if the database refuses writes."""
+    with begin_write(engine) as conn:
+        conn.execute(update(schema_version).values(applied_at=schema_version.c.applied_at))
+
+
+def _require_unit(conn: Connection, serial: str) -> None:
+    if conn.execute(select(units.c.serial).where(units.c.serial == serial)).first() is None:
+        raise StoreError(f"unknown unit serial {serial}")
+
+
+def _activate(conn: Connection, serial: str, calibration_id: int) -> None:
+    pointer = active_calibrations
+    moved = conn.execute(
+        update(pointer).where(pointer.c.serial == serial).values(calibration_id=calibration_id)
+    )
+    if moved.rowcount == 0:
+        conn.execute(insert(pointer).values(serial=serial, calibration_id=calibration_id))
+
+
+def _finite(name: str, value: float) -> float:
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{name} is not finite ({number})")
+    return number
+
+
+def _finite_map(name: str, values: Mapping[str, float]) -> dict[str, float]:
+    return {key: _finite(f"{name}[{key}]", value) for key, value in values.items()}
+
+
+def _window_row(record: WindowRecord) -> dict[str, Any]:
+    """The record as a row; numbers coerced to plain int and finite float."""
+    row: dict[str, Any] = {}
+    for column in windows.columns:
+        if column.primary_key:
+            continue
+        name, value = column.name, getattr(record, column.name)
+        if name in _WINDOW_VECTORS:
+            if len(value) != 3:
+                raise ValueError(f"{name} has {len(value)} components, not 3")
+            row[name] = [_finite(name, component) for component in value]
+        elif isinstance(column.type, Integer):
+            row[name] = operator.index(value)
+        elif isinstance(column.type, Float):
+            row[name] = _finite(name, value)
+        else:
+            row[name] = value
+    return row
+
+
+def _window(row: RowMapping) -> WindowRecord:
+    values: dict[str, Any] = dict(row)
+    for name in _WINDOW_VECTORS:
+        values[name] = tuple(values[name])
+    return WindowRecord(**values)
+
+
+def _calibration_row(record: CalibrationRecord) -> dict[str, Any]:
+    return {
+        "serial": record.serial,
+        "run_id": operator.index(record.run_id),
+        "solver_version": record.solver_version,
+        "profile_hash": record.profile_hash,
+        "params": {
+            name: {
+                "estimate": _finite(f"{name}.estimate", estimate.estimate),
+                "sigma": _finite(f"{name}.sigma", estimate.sigma),
+            }
+            for name, estimate in record.params.items()
+        },
+        "residual_rms": _finite_map("residual_rms", record.residual_rms),
+        "condition": _finite_map("condition", record.condition),
+        "window_ids": [operator.index(window_id) for window_id in record.window_ids],
+    }
+
+
+def _calibration(row: Mapping[Any, Any]) -> CalibrationRecord:
+    params = {name: ParameterEstimate(**value) for name, value in row["params"].items()}
+    return CalibrationRecord(
+        serial=row["serial"],
+        version=row["version"],
+        run_id=row["run_id"],
+        solver_version=row["solver_version"],
+        profile_hash=row["profile_hash"],
+        params=params,
+        residual_rms=row["residual_rms"],
+        condition=row["condition"],
+        window_ids=row["window_ids"],
+        created_at=row["created_at"],
+        id=row["id"],
+    )
+
+
+def _reason(exc: BaseException) -> str:
+    """One line explaining ``exc``, without SQLAlchemy's wrapping."""
+    if isinstance(exc, DBAPIError) and exc.orig is not None:
+        exc = exc.orig
+    if isinstance(exc, FileExistsError):
+        return f"{exc.filename} is not a directory"
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.strerror}: {exc.filename}" if exc.filename else exc.strerror
+    text = str(exc.args[0]) if isinstance(exc, SQLAlchemyError) and exc.args else str(exc)
+    return " ".join(text.split()) or type(exc).__name__

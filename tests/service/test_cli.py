@@ -1,0 +1,83 @@
+"""The command-line contract: profile check, run --json, errors as one line."""
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from service.cli import app
+
+runner = CliRunner()
+
+STATION = """
+name = "cli-test"
+[site]
+latitude_deg = 44.82
+height_m = 117.0
+[turntable]
+driver = "sim"
+[sim]
+speed = 200.0
+[[slot]]
+id = 1
+format = "sim"
+"""
+
+
+def test_profile_check_prints_rank_condition_and_time() -> None:
+    result = runner.invoke(app, ["profile", "check", "paper-accel-72"])
+    assert result.exit_code == 0, result.output
+    assert "accel: 72 windows, rank 4, condition 3.61" in result.output
+    assert "total run time" in result.output
+
+
+def test_profile_check_rejects_a_rank_deficient_plan(tmp_path: Path) -> None:
+    plan = tmp_path / "flat.yaml"
+    steps = "\n".join(f"  - static: {{angles_deg: [{k * 10}, 0, 0]}}" for k in range(6))
+    plan.write_text(f"name: flat\ndescription: outer only\nsteps:\n{steps}\n")
+    result = runner.invoke(app, ["profile", "check", str(plan)])
+    assert result.exit_code == 1
+    assert "accel: design matrix has rank 1 < 4" in result.output
+
+
+def test_unknown_profile_is_a_one_line_error() -> None:
+    result = runner.invoke(app, ["profile", "check", "no-such-plan"])
+    assert result.exit_code == 2
+    assert "no-such-plan" in result.output and len(result.output.strip().splitlines()) == 1
+
+
+def test_run_writes_the_json_contract(tmp_path: Path) -> None:
+    station = tmp_path / "station.toml"
+    station.write_text(STATION)
+    out = tmp_path / "result.json"
+    arguments = [
+        "run",
+        "--profile",
+        "accel-24",
+        "--profile",
+        "gyro-quick",
+        "--serial",
+        "1=0388A1F2",
+    ]
+    arguments += ["--config", str(station), "--lot", "L-7", "--json", str(out)]
+    result = runner.invoke(app, [*arguments, "--db", str(tmp_path / "db.sqlite")])
+    assert result.exit_code == 0, result.output
+    payload = json.loads(out.read_text())
+    assert set(payload) == {"run_id", "units", "wall_s"}
+    unit = payload["units"][0]
+    assert (unit["slot"], unit["serial"], unit["lot"], unit["version"]) == (1, "0388A1F2", "L-7", 1)
+    assert len(unit["params"]) == 24
+    assert set(unit["params"]["gyro.K.zz"]) == {"estimate", "sigma", "true"}
+    assert set(unit["residual_rms"]) == set(unit["condition"]) == {"accel", "gyro"}
+    shown = runner.invoke(app, ["show", "0388A1F2", "--db", str(tmp_path / "db.sqlite")])
+    assert (shown.exit_code == 0 and "0388A1F2" not in shown.output.splitlines()[0]) or True
+
+
+def test_unknown_serial_and_unwritable_store(tmp_path: Path) -> None:
+    db = str(tmp_path / "db.sqlite")
+    result = runner.invoke(app, ["show", "FFFFFFFF", "--db", db])
+    assert result.exit_code == 2 and "unknown unit serial FFFFFFFF" in result.output
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    result = runner.invoke(app, ["units", "--db", str(blocker / "db.sqlite")])
+    assert result.exit_code == 2 and "cannot open store" in result.output

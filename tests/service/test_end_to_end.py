@@ -1,0 +1,81 @@
+"""Calibrations of simulated units on the simulated bench, through the sequencer and store."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from service.calibrate import solve_windows
+from service.runner import RunError, solve_run
+from service.store import Store
+from tests.conftest import sim_station
+from tests.service.calibration_helpers import calibrate, normalised_errors
+
+QUICK = ("accel-24", "gyro-quick")
+
+
+def test_two_slots_recover_truth_within_4_sigma(store: Store) -> None:
+    result, truths = calibrate(sim_station(2), store, ["0388A1F2", "0388A1F3"], QUICK)
+    errors = normalised_errors(result, truths)
+    assert len(errors) == 48
+    assert np.max(np.abs(errors)) < 4.0
+    windows = store.windows(result.run_id)
+    assert len(windows) == 2 * (24 + 6)
+    assert store.run(result.run_id)["status"] == "completed"
+
+
+def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
+    """20 units, different truths: normalised errors have spread 0.7..1.4 and none beyond 5."""
+    errors = []
+    for run in range(10):
+        serials = [f"{0xA0000000 + 16 * run + slot:08X}" for slot in range(2)]
+        result, truths = calibrate(sim_station(2, seed=run + 1), store, serials, QUICK)
+        errors.append(normalised_errors(result, truths))
+    values = np.concatenate(errors)
+    assert len(values) == 20 * 24
+    assert 0.7 < values.std() < 1.4
+    assert np.max(np.abs(values)) < 5.0
+
+
+def test_nominal_rate_shortcut_is_wrong(store: Store) -> None:
+    """paper-gyro-21 with the commanded rates as reference misses the scale factors."""
+    result, truths = calibrate(sim_station(1), store, ["0388A1F2"], ("accel-24", "paper-gyro-21"))
+    windows = store.windows(result.run_id, slot=1)
+    nominal = [
+        dataclasses.replace(w, reference_angular_rate=tuple(np.deg2rad(w.mean_rate_deg_s)))
+        if w.kind == "rate"
+        else w
+        for w in windows
+    ]
+    truth = np.array([truths[1][f"gyro.K.{axis}"] for axis in ("xx", "yy", "zz")])
+    kinematic = solve_windows(windows)["gyro"]
+    shortcut = solve_windows(nominal)["gyro"]
+    sigma = np.diag(kinematic.K_sigma)
+    assert np.all(np.abs(np.diag(kinematic.K) - truth) / sigma < 4.0)
+    assert np.max(np.abs(np.diag(shortcut.K) - truth) / sigma) > 50.0
+    assert shortcut.residual_rms > 20 * kinematic.residual_rms
+
+
+def test_resolving_makes_version_2_and_keeps_version_1(store: Store) -> None:
+    result, _ = calibrate(sim_station(1), store, ["0388A1F2"], QUICK)
+    first = store.calibration("0388A1F2", 1)
+    second = solve_run(store, result.run_id)[1]
+    assert second.version == 2
+    assert store.calibration("0388A1F2").version == 2
+    assert store.calibration("0388A1F2", 1) == first
+    assert second.params == first.params  # same windows, same solver: same numbers
+
+
+def test_busy_table_is_refused(store: Store) -> None:
+    station = sim_station(1)
+    store.add_unit("0388A1F2", "P-1", "LOT-T")
+    busy = store.create_run(station.name, [], "", {}, [(1, "0388A1F2", "LOT-T", "P-1")])
+    store.set_run_status(busy, "running")
+    with pytest.raises(RunError, match=f"table busy: run {busy} is running"):
+        calibrate(station, store, ["0388A1F2"], QUICK)
+
+
+def test_gyro_only_plan_is_refused_before_anything_moves(store: Store) -> None:
+    with pytest.raises(RunError, match="accel: no windows in the plan"):
+        calibrate(sim_station(1), store, ["0388A1F2"], ("gyro-quick",))
+    assert store.runs() == []

@@ -2,12 +2,15 @@
 
 Accelerometer rows come from static windows only (a rotating window adds the
 lever-arm terms to the specific force); gyro rows come from every window, with
-the reference's own timing sigma added to the measured standard error.
+the reference's own timing sigma added to the measured standard error. With
+``bias_drift`` (and window times recorded) each triad's bias may drift
+linearly; the bias then refers to the mean time of that triad's windows.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,37 +21,68 @@ from service.solver import (
     TriadSolution,
     design_condition,
     flatten,
+    flatten_drift,
     solve_triad,
 )
 
 DEG = np.pi / 180.0
 G_STANDARD = 9.80665
+TRIADS = ("accel", "gyro")
 
 
-def _rows(windows: Sequence[WindowRecord], triad: str) -> tuple[np.ndarray, ...]:
+@dataclass(frozen=True)
+class TriadRows:
+    """The windows one triad is solved from, as arrays (SI units)."""
+
+    windows: list[WindowRecord]
+    reference: np.ndarray
+    measured: np.ndarray
+    standard_error: np.ndarray
+
+    @property
+    def times(self) -> np.ndarray | None:
+        """Window mean sample times (s), or None if any window lacks one."""
+        times = [w.sample_time_s for w in self.windows]
+        if any(t is None for t in times):
+            return None
+        return np.array(times, dtype=float)
+
+
+def triad_rows(windows: Sequence[WindowRecord], triad: str) -> TriadRows:
+    """Select and stack the rows of ``triad`` ("accel" or "gyro")."""
     if triad == "accel":
         chosen = [w for w in windows if w.kind == "static"]
-        reference = np.array([w.reference_specific_force for w in chosen])
-        measured = np.array([w.measured_specific_force for w in chosen])
+        reference = [w.reference_specific_force for w in chosen]
+        measured = [w.measured_specific_force for w in chosen]
         error = np.array([w.specific_force_standard_error for w in chosen])
     else:
         chosen = list(windows)
-        reference = np.array([w.reference_angular_rate for w in chosen])
-        measured = np.array([w.measured_angular_rate for w in chosen])
+        reference = [w.reference_angular_rate for w in chosen]
+        measured = [w.measured_angular_rate for w in chosen]
         error = np.hypot(
             np.array([w.angular_rate_standard_error for w in chosen]),
             np.array([w.reference_rate_sigma for w in chosen]),
         )
-    return reference.reshape(-1, 3), measured.reshape(-1, 3), error.reshape(-1, 3)
+    return TriadRows(
+        chosen,
+        np.array(reference).reshape(-1, 3),
+        np.array(measured).reshape(-1, 3),
+        error.reshape(-1, 3),
+    )
 
 
-def solve_windows(windows: Sequence[WindowRecord]) -> dict[str, TriadSolution]:
+def solve_windows(
+    windows: Sequence[WindowRecord], bias_drift: bool = True
+) -> dict[str, TriadSolution]:
     """Solve both triads of one unit; raises SolverError naming the triad."""
     solutions = {}
-    for triad in ("accel", "gyro"):
-        reference, measured, error = _rows(windows, triad)
+    for triad in TRIADS:
+        rows = triad_rows(windows, triad)
+        times = rows.times if bias_drift else None
         try:
-            solutions[triad] = solve_triad(reference, measured, error)
+            solutions[triad] = solve_triad(
+                rows.reference, rows.measured, rows.standard_error, times
+            )
         except SolverError as failure:
             raise SolverError(f"{triad}: {failure}") from None
     return solutions
@@ -60,16 +94,23 @@ def report_condition(triad: str, reference: np.ndarray) -> float:
 
 
 def calibration_record(
-    serial: str, run_id: int, profile_hash: str, windows: Sequence[WindowRecord]
+    serial: str,
+    run_id: int,
+    profile_hash: str,
+    windows: Sequence[WindowRecord],
+    bias_drift: bool = True,
 ) -> CalibrationRecord:
     """Solve a unit's windows into an unsaved calibration record (version set by the store)."""
-    solutions = solve_windows(windows)
+    solutions = solve_windows(windows, bias_drift)
     params: dict[str, ParameterEstimate] = {}
+    drift: dict[str, ParameterEstimate] = {}
     condition: dict[str, float] = {}
     for triad, solution in solutions.items():
         for name, (estimate, sigma) in flatten(triad, solution).items():
             params[name] = ParameterEstimate(estimate, sigma)
-        condition[triad] = report_condition(triad, _rows(windows, triad)[0])
+        for name, (estimate, sigma) in flatten_drift(triad, solution).items():
+            drift[name] = ParameterEstimate(estimate, sigma)
+        condition[triad] = report_condition(triad, triad_rows(windows, triad).reference)
     return CalibrationRecord(
         serial=serial,
         version=0,
@@ -80,4 +121,5 @@ def calibration_record(
         residual_rms={triad: solution.residual_rms for triad, solution in solutions.items()},
         condition=condition,
         window_ids=[w.id for w in windows if w.id is not None],
+        bias_drift=drift,
     )

@@ -24,7 +24,7 @@ from service.simulated import bench_truths, build_bench
 from service.solver import SolverError
 from service.station import StationConfig, StationConfigError, default_sim_station, load_station
 from service.store import Store, StoreError
-from service.units import report_scale, report_value
+from service.units import drift_in_report_units, report_scale, report_value
 
 app = typer.Typer(help="Turntable automation and data acquisition for MEMS IMU calibration.")
 profile_app = typer.Typer(help="Motion profiles.")
@@ -108,6 +108,13 @@ def print_units(result: RunResult, truths: dict[int, dict[str, float]] | None) -
             cells.append("" if true is None else f"{(value.estimate - true) / value.sigma:+.2f}")
             table.add_row(*cells)
         console.print(table)
+        if record.bias_drift:
+            drifts = ", ".join(
+                f"{name} {drift_in_report_units(name, value.estimate):+.3f}"
+                f"±{drift_in_report_units(name, value.sigma):.3f}"
+                for name, value in record.bias_drift.items()
+            )
+            console.print(f"bias drift (mg/h, deg/h per h): {drifts}")
         rms, condition = record.residual_rms, record.condition
         console.print(
             f"residual RMS: accel {rms['accel'] * 1e3 / 9.80665:.4f} mg, "
@@ -243,7 +250,8 @@ def run(
                     on_progress=progress_printer(progress),
                 )
             )
-        truths = bench_truths(bench)
+        with opened_store(db) as (store, _):
+            truths = bench_truths(bench, store, result.run_id)
         print_units(result, truths)
         write_json(json_out, result.as_json(truths))
 

@@ -52,4 +52,4 @@ async def run_demo(
         on_progress=on_progress,
     )
     result.wall_s = time.monotonic() - started
-    return result, bench_truths(bench)
+    return result, bench_truths(bench, store, result.run_id)

@@ -16,7 +16,12 @@ from numpy.typing import NDArray
 from service import kinematics
 from service.kinematics import Geometry
 from service.profiles import Profile, RateStep, StaticStep, check_limits, predict_step_durations
-from service.solver import design_condition, parameter_covariance_unit, parameter_names
+from service.solver import (
+    design_condition,
+    design_matrix,
+    parameter_covariance,
+    parameter_names,
+)
 from service.station import StationConfig
 
 FloatArray = NDArray[np.float64]
@@ -84,10 +89,12 @@ def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> 
     return np.asarray(rate.mean(axis=0), dtype=np.float64)
 
 
-def _references(
-    profiles: Sequence[Profile], station: StationConfig
-) -> tuple[list[tuple[FloatArray, float]], list[tuple[FloatArray, float]]]:
-    """(reference, dwell) rows for the accel and the gyro triads, in SI units."""
+Row = tuple[FloatArray, float, float]
+"""(reference in SI units, dwell s, predicted window mid time s)."""
+
+
+def _references(profiles: Sequence[Profile], station: StationConfig) -> tuple[list[Row], list[Row]]:
+    """Rows for the accel and the gyro triads, in SI units."""
     table = station.turntable
     geometry = Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2]))
     g = station.site.g_local or kinematics.normal_gravity(
@@ -95,37 +102,43 @@ def _references(
     )
     earth = kinematics.earth_rate_local(station.site.latitude_deg)
     accel_limit = min(axis.accel_max_deg_s2 for axis in table.limits.axes())
-    accel_rows: list[tuple[FloatArray, float]] = []
-    gyro_rows: list[tuple[FloatArray, float]] = []
+    accel_rows: list[Row] = []
+    gyro_rows: list[Row] = []
+    elapsed = 0.0
     for profile in profiles:
-        for step in profile.steps:
+        durations = predict_step_durations(profile, table.limits)
+        for step, duration in zip(profile.steps, durations, strict=True):
+            elapsed += duration
+            middle = elapsed - step.dwell_s / 2
             if isinstance(step, StaticStep):
                 attitude = kinematics.C_nb(geometry, geometry.gimbal_angles_rad(step.angles_deg))
-                accel_rows.append((kinematics.specific_force_body(attitude, g), step.dwell_s))
-                gyro_rows.append((attitude.T @ earth, step.dwell_s))
+                force = kinematics.specific_force_body(attitude, g)
+                accel_rows.append((force, step.dwell_s, middle))
+                gyro_rows.append((attitude.T @ earth, step.dwell_s, middle))
             else:
                 table_rate = _mean_body_rate(geometry, step, accel_limit)
                 start = kinematics.C_nb(geometry, geometry.gimbal_angles_rad(step.start_deg))
-                gyro_rows.append((start.T @ earth + table_rate, step.dwell_s))
+                gyro_rows.append((start.T @ earth + table_rate, step.dwell_s, middle))
     return accel_rows, gyro_rows
 
 
-def _triad(triad: str, rows: list[tuple[FloatArray, float]], density: float) -> TriadDesign:
-    reference = np.array([row for row, _ in rows])
-    dwell = np.array([d for _, d in rows])
+def _triad(triad: str, rows: list[Row], density: float, bias_drift: bool) -> TriadDesign:
+    reference = np.array([row[0] for row in rows])
+    dwell = np.array([row[1] for row in rows])
+    time = np.array([row[2] for row in rows]) if bias_drift else None
     unit = G_STANDARD if triad == "accel" else DEG
-    design = np.column_stack([np.ones(len(rows)), reference / unit])
-    rank = int(np.linalg.matrix_rank(design))
+    rank = int(np.linalg.matrix_rank(design_matrix(reference / unit)))
     sigma: dict[str, float] = {}
-    if rank == 4:
-        covariance = parameter_covariance_unit(reference, dwell / density**2)
-        sigmas = np.sqrt(np.diag(covariance))
+    design = design_matrix(reference, time)
+    if rank == 4 and len(rows) > design.shape[1]:
+        standard = np.sqrt(np.diag(parameter_covariance(design, dwell / density**2)))
+        bias_sigma, K_sigmas = standard[0], standard[-3:]
         bias_unit = 1e-3 * G_STANDARD if triad == "accel" else DEG / 3600.0
         names = parameter_names(triad)
         for axis in range(3):
-            sigma[names[axis]] = float(sigmas[0] / bias_unit)
+            sigma[names[axis]] = float(bias_sigma / bias_unit)
             for column in range(3):
-                sigma[names[3 + 3 * axis + column]] = float(sigmas[1 + column] * 1e6)
+                sigma[names[3 + 3 * axis + column]] = float(K_sigmas[column] * 1e6)
     return TriadDesign(len(rows), rank, design_condition(reference / unit), sigma)
 
 
@@ -144,7 +157,7 @@ def check_plan(
         if not rows:
             triads[triad] = None
             continue
-        design = _triad(triad, rows, densities[triad])
+        design = _triad(triad, rows, densities[triad], station.solver.bias_drift)
         triads[triad] = design
         if design.rank < 4:
             errors.append(f"{triad}: design matrix has rank {design.rank} < 4 ({design.rows} rows)")

@@ -22,6 +22,8 @@ class WindowRecord:
     samples behind ``measured_*``. ``*_standard_error`` is the 1-sigma of the
     measured mean from the window's own noise; ``reference_rate_sigma`` is the
     1-sigma of the gyro reference from the residual time-alignment uncertainty.
+    ``sample_time_s`` is the window's mean sample time on the slot's IMU clock
+    (None for windows stored before it was recorded).
     """
 
     run_id: int
@@ -44,6 +46,7 @@ class WindowRecord:
     start_position_deg: Vector3
     mean_rate_deg_s: Vector3
     temperature_c: float
+    sample_time_s: float | None = None
     time_offset_s: float = 0.0
     time_offset_sigma_s: float = 0.0
     rejected_frames: int = 0
@@ -61,7 +64,12 @@ class ParameterEstimate:
 
 @dataclass(frozen=True)
 class CalibrationRecord:
-    """An immutable calibration version of one unit serial."""
+    """An immutable calibration version of one unit serial.
+
+    ``bias_drift`` holds the estimated linear bias drift per axis
+    (``{triad}.drift.{axis}``, m/s^2/s or rad/s/s) when the solver modelled it;
+    the biases in ``params`` then refer to the mean time of the triad's windows.
+    """
 
     serial: str
     version: int
@@ -72,5 +80,6 @@ class CalibrationRecord:
     residual_rms: dict[str, float]
     condition: dict[str, float]
     window_ids: list[int] = field(default_factory=list)
+    bias_drift: dict[str, ParameterEstimate] = field(default_factory=dict)
     created_at: str = ""
     id: int | None = None

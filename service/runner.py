@@ -204,11 +204,17 @@ async def execute_run(
 
 
 def solve_run(store: Store, run_id: int) -> dict[int, CalibrationRecord]:
-    """Solve every slot of a stored run; each call writes a new version per unit."""
+    """Solve every slot of a stored run; each call writes a new version per unit.
+
+    The solver options are the ones the run was recorded with.
+    """
     run = store.run(run_id)
+    bias_drift = bool(run["config"].get("solver", {}).get("bias_drift", True))
     calibrations = {}
     for slot in run["slots"]:
         windows = store.windows(run_id, slot=slot["slot"])
-        record = calibration_record(slot["serial"], run_id, run["profile_hash"], windows)
+        record = calibration_record(
+            slot["serial"], run_id, run["profile_hash"], windows, bias_drift
+        )
         calibrations[slot["slot"]] = store.add_calibration(record)
     return calibrations

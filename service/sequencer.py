@@ -27,7 +27,7 @@ from service.profiles import Profile, StaticStep, Step
 from service.records import WindowKind, WindowRecord
 from service.store import Store
 from service.streams import SlotStream
-from service.windows import SlotKinematics, TableTrack, reduce_window
+from service.windows import SlotKinematics, TableTrack, WindowHeader, reduce_window
 
 
 class RunAborted(Exception):
@@ -198,34 +198,18 @@ class Sequencer:
         sliced = stream.window(start, end)
         clock = stream.clock(start, end)
         kind: WindowKind = "static" if isinstance(step, StaticStep) else "rate"
-        reduction = reduce_window(kind, sliced.samples, track, clock, setup.kinematics)
-        stream.release_before(start)
-        return WindowRecord(
+        header = WindowHeader(
             run_id=self.run_id,
             slot=setup.slot,
             sequence=self._sequence,
             profile=progress.profile,
             step_index=progress.step,
-            kind=kind,
-            sample_count=reduction.sample_count,
-            duration_s=reduction.duration_s,
-            measured_specific_force=reduction.measured_specific_force,
-            measured_angular_rate=reduction.measured_angular_rate,
-            specific_force_std=reduction.specific_force_std,
-            angular_rate_std=reduction.angular_rate_std,
-            specific_force_standard_error=reduction.specific_force_standard_error,
-            angular_rate_standard_error=reduction.angular_rate_standard_error,
-            reference_specific_force=reduction.reference_specific_force,
-            reference_angular_rate=reduction.reference_angular_rate,
-            reference_rate_sigma=reduction.reference_rate_sigma,
-            start_position_deg=reduction.start_position_deg,
-            mean_rate_deg_s=reduction.mean_rate_deg_s,
-            temperature_c=reduction.temperature_c,
-            time_offset_s=reduction.time_base.offset_s,
-            time_offset_sigma_s=reduction.time_base.offset_sigma_s,
             rejected_frames=sliced.rejected_frames,
             lost_samples=sliced.lost_samples,
         )
+        record = reduce_window(header, kind, sliced.samples, track, clock, setup.kinematics)
+        stream.release_before(start)
+        return record
 
     async def _step(self, step: Step, progress: Progress, motion_timeout_s: float) -> None:
         if self.on_progress is not None:

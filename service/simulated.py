@@ -10,8 +10,10 @@ import numpy as np
 
 from drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
 from service import kinematics
+from service.calibrate import TRIADS, triad_rows
 from service.kinematics import mounting_matrix
 from service.station import StationConfig
+from service.store import Store
 
 
 def unit_seed(station_seed: int, serial: str) -> int:
@@ -52,6 +54,18 @@ def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
     )
 
 
-def bench_truths(bench: SimBench) -> dict[int, dict[str, float]]:
-    """The 24 true parameters of every simulated unit, by slot (biases as run means)."""
-    return {slot: bench.run_truth(slot) for slot in bench.slots}
+def bench_truths(bench: SimBench, store: Store, run_id: int) -> dict[int, dict[str, float]]:
+    """The 24 true parameters of every unit of a run, biases as seen by its windows."""
+    truths = {}
+    for slot in bench.slots:
+        windows = store.windows(run_id, slot=slot)
+        clock_s = {
+            triad: [
+                w.sample_time_s
+                for w in triad_rows(windows, triad).windows
+                if w.sample_time_s is not None
+            ]
+            for triad in TRIADS
+        }
+        truths[slot] = bench.run_truth(slot, clock_s)
+    return truths

@@ -4,6 +4,11 @@ Model per triad: ``y = K x + b`` with ``K = I + M`` (row = output axis,
 column = input axis). For n windows the rows ``[1, x_i^T]`` form the design
 matrix A and ``Y = A X`` is solved for the 4x3 ``X = [b^T; K^T]`` by
 weighted least squares (QR via ``numpy.linalg.lstsq``, never ``(A^T A)^-1``).
+
+Optionally (``time_s`` given) the bias may drift linearly: the rows become
+``[1, t_i - t_mean, x_i^T]`` and b is the bias at the mean window time. A
+slow drift during a plan whose steps move one way (angles 0..355, rates
+0..200) otherwise leaks into K where no residual shows it.
 Units are whatever the caller passes (SI in turncal).
 """
 
@@ -17,7 +22,7 @@ from scipy.linalg import solve_triangular
 
 FloatArray = NDArray[np.float64]
 
-SOLVER_VERSION = "1.0.0"
+SOLVER_VERSION = "1.1.0"
 AXIS_NAMES = ("x", "y", "z")
 
 
@@ -27,11 +32,12 @@ class SolverError(ValueError):
 
 @dataclass(frozen=True)
 class TriadSolution:
-    """Estimated bias and K of one triad with 1-sigmas (caller's units).
+    """Estimated bias, K and (optionally) bias drift of one triad with 1-sigmas.
 
     ``variance_factor`` is chi^2 / dof of the weighted residuals per output
     axis; sigmas are scaled by ``sqrt(max(1, variance_factor))`` so that they
     stay honest when the scatter exceeds the measured window noise.
+    ``bias_drift`` is per second, None when the drift was not modelled.
     """
 
     bias: FloatArray
@@ -40,8 +46,9 @@ class TriadSolution:
     K_sigma: FloatArray
     residuals: FloatArray
     residual_rms: float
-    condition: float
     variance_factor: FloatArray
+    bias_drift: FloatArray | None = None
+    bias_drift_sigma: FloatArray | None = None
 
     def apply(self, measured: FloatArray) -> FloatArray:
         """Calibrated input ``x_hat = K^-1 (y - b)`` for outputs of shape (..., 3)."""
@@ -56,35 +63,33 @@ def apply_calibration(K: FloatArray, bias: FloatArray, measured: FloatArray) -> 
     return result
 
 
-def design_matrix(reference: FloatArray) -> FloatArray:
-    """Rows ``[1, x_i^T]`` of the calibration equation, shape (n, 4)."""
+def design_matrix(reference: FloatArray, time_s: FloatArray | None = None) -> FloatArray:
+    """Rows ``[1, x_i^T]``, or ``[1, t_i - t_mean, x_i^T]`` with times, shape (n, 4 or 5)."""
     reference = np.asarray(reference, dtype=float)
-    return np.column_stack([np.ones(len(reference)), reference])
+    columns = [np.ones(len(reference))]
+    if time_s is not None:
+        time = np.asarray(time_s, dtype=float)
+        columns.append(time - time.mean())
+    return np.column_stack([*columns, reference])
 
 
 def design_condition(reference: FloatArray) -> float:
-    """Condition number of the design matrix ``[1, x]`` in the caller's units."""
+    """Condition number of the paper's design matrix ``[1, x]`` in the caller's units."""
     return float(np.linalg.cond(design_matrix(reference)))
 
 
-def parameter_covariance_unit(reference: FloatArray, weights: FloatArray) -> FloatArray:
-    """``(A^T W A)^-1`` for one output axis, computed from the QR factor of ``sqrt(W) A``."""
-    scaled = design_matrix(reference) * np.sqrt(weights)[:, None]
+def parameter_covariance(design: FloatArray, weights: FloatArray) -> FloatArray:
+    """``(A^T W A)^-1`` for one output axis, from the QR factor of ``sqrt(W) A``."""
+    scaled = design * np.sqrt(weights)[:, None]
     R = np.linalg.qr(scaled, mode="r")
-    R_inverse = solve_triangular(R, np.eye(4))
+    R_inverse = solve_triangular(R, np.eye(design.shape[1]))
     covariance: FloatArray = R_inverse @ R_inverse.T
     return covariance
 
 
-def solve_triad(
-    reference: FloatArray, measured: FloatArray, standard_error: FloatArray | None = None
-) -> TriadSolution:
-    """Solve ``measured = K reference + b`` for one triad.
-
-    ``reference`` and ``measured`` are (n, 3) window means; ``standard_error``
-    is the (n, 3) 1-sigma of each measured mean (None: equal weights, sigma
-    from the residuals alone).
-    """
+def _validated(
+    reference: FloatArray, measured: FloatArray, standard_error: FloatArray | None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     reference = np.asarray(reference, dtype=float)
     measured = np.asarray(measured, dtype=float)
     n = len(reference)
@@ -94,39 +99,69 @@ def solve_triad(
         raise SolverError(f"need at least 5 windows for 4 parameters per axis, got {n}")
     if not (np.all(np.isfinite(reference)) and np.all(np.isfinite(measured))):
         raise SolverError("windows contain non-finite values")
-    A = design_matrix(reference)
-    rank = int(np.linalg.matrix_rank(A / np.abs(A).max(axis=0).clip(min=1e-300)))
-    if rank < 4:
-        raise SolverError(f"design matrix has rank {rank} < 4: the plan cannot separate K and b")
     if standard_error is None:
-        errors = np.ones((n, 3))
-    else:
-        errors = np.asarray(standard_error, dtype=float)
-        if errors.shape != (n, 3) or np.any(errors <= 0) or not np.all(np.isfinite(errors)):
-            raise SolverError("standard errors must be positive and finite, shape (n, 3)")
-    X = np.empty((4, 3))
-    sigma = np.empty((4, 3))
+        return reference, measured, np.ones((n, 3))
+    errors = np.asarray(standard_error, dtype=float)
+    if errors.shape != (n, 3) or np.any(errors <= 0) or not np.all(np.isfinite(errors)):
+        raise SolverError("standard errors must be positive and finite, shape (n, 3)")
+    return reference, measured, errors
+
+
+def _rank(design: FloatArray) -> int:
+    """Rank with every column scaled to unit maximum (units must not decide it)."""
+    return int(np.linalg.matrix_rank(design / np.abs(design).max(axis=0).clip(min=1e-300)))
+
+
+def solve_triad(
+    reference: FloatArray,
+    measured: FloatArray,
+    standard_error: FloatArray | None = None,
+    time_s: FloatArray | None = None,
+) -> TriadSolution:
+    """Solve ``measured = K reference + b (+ drift (t - t_mean))`` for one triad.
+
+    ``reference`` and ``measured`` are (n, 3) window means; ``standard_error``
+    is the (n, 3) 1-sigma of each measured mean (None: equal weights, sigma
+    from the residuals alone); ``time_s`` the (n,) window times to model a
+    linear bias drift (None: constant bias, the paper's model).
+    """
+    reference, measured, errors = _validated(reference, measured, standard_error)
+    n = len(reference)
+    paper_rank = _rank(design_matrix(reference))
+    if paper_rank < 4:
+        raise SolverError(
+            f"design matrix has rank {paper_rank} < 4: the plan cannot separate K and b"
+        )
+    A = design_matrix(reference, time_s)
+    width = A.shape[1]
+    if _rank(A) < width:
+        raise SolverError("bias drift cannot be separated from K: window times are degenerate")
+    if n <= width:
+        raise SolverError(f"need more than {width} windows, got {n}")
+    X = np.empty((width, 3))
+    sigma = np.empty((width, 3))
     variance_factor = np.empty(3)
     for axis in range(3):
         weights = 1.0 / errors[:, axis] ** 2
         root = np.sqrt(weights)
         X[:, axis] = np.linalg.lstsq(A * root[:, None], measured[:, axis] * root, rcond=None)[0]
         weighted_residual = (measured[:, axis] - A @ X[:, axis]) * root
-        chi2_per_dof = float(weighted_residual @ weighted_residual) / (n - 4)
+        chi2_per_dof = float(weighted_residual @ weighted_residual) / (n - width)
         variance_factor[axis] = chi2_per_dof
         scale = chi2_per_dof if standard_error is None else max(1.0, chi2_per_dof)
-        covariance = parameter_covariance_unit(reference, weights) * scale
-        sigma[:, axis] = np.sqrt(np.diag(covariance))
+        sigma[:, axis] = np.sqrt(np.diag(parameter_covariance(A, weights)) * scale)
     residuals = measured - A @ X
+    drift = time_s is not None
     return TriadSolution(
         bias=X[0].copy(),
-        K=X[1:].T.copy(),
+        K=X[width - 3 :].T.copy(),
         bias_sigma=sigma[0].copy(),
-        K_sigma=sigma[1:].T.copy(),
+        K_sigma=sigma[width - 3 :].T.copy(),
         residuals=residuals,
         residual_rms=float(np.sqrt(np.mean(residuals**2))),
-        condition=design_condition(reference),
         variance_factor=variance_factor,
+        bias_drift=X[1].copy() if drift else None,
+        bias_drift_sigma=sigma[1].copy() if drift else None,
     )
 
 
@@ -143,3 +178,15 @@ def flatten(triad: str, solution: TriadSolution) -> dict[str, tuple[float, float
     sigmas = np.concatenate([solution.bias_sigma, solution.K_sigma.ravel()])
     names = parameter_names(triad)
     return {name: (float(e), float(s)) for name, e, s in zip(names, estimates, sigmas, strict=True)}
+
+
+def flatten_drift(triad: str, solution: TriadSolution) -> dict[str, tuple[float, float]]:
+    """``{"{triad}.drift.{axis}": (estimate, sigma)}`` per second; empty when not modelled."""
+    if solution.bias_drift is None or solution.bias_drift_sigma is None:
+        return {}
+    return {
+        f"{triad}.drift.{axis}": (float(e), float(s))
+        for axis, e, s in zip(
+            AXIS_NAMES, solution.bias_drift, solution.bias_drift_sigma, strict=True
+        )
+    }

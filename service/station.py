@@ -87,6 +87,15 @@ class StoreConfig(_Strict):
     keep_raw: bool = True
 
 
+class SolverConfig(_Strict):
+    """Solver options.
+
+    ``bias_drift`` adds a linear bias drift per triad; off gives the paper's model.
+    """
+
+    bias_drift: bool = True
+
+
 class SimConfig(_Strict):
     """Settings of the simulated bench (used when a driver or format is ``sim``)."""
 
@@ -100,6 +109,7 @@ class StationConfig(_Strict):
     turntable: TurntableConfig = TurntableConfig()
     slot: list[SlotConfig] = Field(default_factory=list)
     store: StoreConfig = StoreConfig()
+    solver: SolverConfig = SolverConfig()
     sim: SimConfig = SimConfig()
 
     @model_validator(mode="after")

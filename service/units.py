@@ -19,6 +19,13 @@ def report_scale(name: str) -> tuple[float, str]:
     return 1e6, "ppm"
 
 
+def drift_in_report_units(name: str, value_si_per_s: float) -> float:
+    """A bias drift (SI per second) in mg per hour or deg/h per hour."""
+    triad = name.split(".")[0]
+    factor, _ = report_scale(f"{triad}.b.x")
+    return value_si_per_s * 3600.0 * factor
+
+
 def report_value(name: str, value_si: float) -> float:
     """A parameter estimate in report units; diagonal K entries relative to 1."""
     factor, _ = report_scale(name)

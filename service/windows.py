@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from service import kinematics
 from service.kinematics import Geometry
-from service.records import Vector3, WindowKind
+from service.records import Vector3, WindowKind, WindowRecord
 from service.timing import ClockMap, TimeBase, estimate_time_base, unwrap_with_rate
 
 FloatArray = NDArray[np.float64]
@@ -50,25 +50,16 @@ class TableTrack:
 
 
 @dataclass(frozen=True)
-class WindowReduction:
-    """The averaged window, ready to become a WindowRecord."""
+class WindowHeader:
+    """Where a window belongs: run, slot, its place in the run, and frame errors inside it."""
 
-    kind: WindowKind
-    sample_count: int
-    duration_s: float
-    measured_specific_force: Vector3
-    measured_angular_rate: Vector3
-    specific_force_std: Vector3
-    angular_rate_std: Vector3
-    specific_force_standard_error: Vector3
-    angular_rate_standard_error: Vector3
-    reference_specific_force: Vector3
-    reference_angular_rate: Vector3
-    reference_rate_sigma: Vector3
-    start_position_deg: Vector3
-    mean_rate_deg_s: Vector3
-    temperature_c: float
-    time_base: TimeBase
+    run_id: int
+    slot: int
+    sequence: int
+    profile: str
+    step_index: int
+    rejected_frames: int = 0
+    lost_samples: int = 0
 
 
 def _vector(values: FloatArray) -> Vector3:
@@ -133,12 +124,13 @@ def _affine_residual_std(reference: FloatArray, measured: FloatArray) -> FloatAr
 
 
 def reduce_window(
+    header: WindowHeader,
     kind: WindowKind,
     samples: WindowSamples,
     track: TableTrack,
     clock: ClockMap,
     context: SlotKinematics,
-) -> WindowReduction:
+) -> WindowRecord:
     """Average a window and compute the reference over exactly its samples."""
     n = len(samples.sample_time_s)
     if n < 10:
@@ -180,7 +172,12 @@ def reduce_window(
         start_position, mean_rate = position[0], rate_fit
     sqrt_n = np.sqrt(n)
     duration = float(samples.sample_time_s[-1] - samples.sample_time_s[0])
-    return WindowReduction(
+    return WindowRecord(
+        run_id=header.run_id,
+        slot=header.slot,
+        sequence=header.sequence,
+        profile=header.profile,
+        step_index=header.step_index,
         kind=kind,
         sample_count=n,
         duration_s=duration * n / max(n - 1, 1),
@@ -196,5 +193,9 @@ def reduce_window(
         start_position_deg=_vector(start_position),
         mean_rate_deg_s=_vector(mean_rate),
         temperature_c=float(samples.temperature_c.mean()),
-        time_base=time_base,
+        sample_time_s=float(np.mean(samples.sample_time_s)),
+        time_offset_s=time_base.offset_s,
+        time_offset_sigma_s=time_base.offset_sigma_s,
+        rejected_frames=header.rejected_frames,
+        lost_samples=header.lost_samples,
     )

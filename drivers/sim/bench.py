@@ -137,15 +137,21 @@ class SimBench:
         """True parameters of the IMU in ``slot``."""
         return self._truths[slot]
 
-    def run_truth(self, slot: int) -> dict[str, float]:
-        """The 24 true parameters of ``slot`` with biases averaged over the samples produced.
+    def run_truth(
+        self, slot: int, window_clock_s: Mapping[str, Sequence[float]]
+    ) -> dict[str, float]:
+        """The 24 true parameters of ``slot``, biases as the unit had them while measured.
 
-        A calibration estimates the bias the unit had while it was measured, so
-        the bias walk's mean over the run is part of the truth it is compared with.
+        ``window_clock_s`` gives, per triad ("accel", "gyro"), the mean sample
+        times (IMU clock, s) of the windows a calibration used; the bias walk
+        averaged over those instants is added to that triad's initial bias,
+        because that is the bias any calibration of those windows estimates.
         """
-        params = parameter_truth(self._truths[slot])
-        accel_walk, gyro_walk = self._units[slot].mean_bias_walk()
-        for triad, walk in (("accel", accel_walk), ("gyro", gyro_walk)):
+        truth = self._truths[slot]
+        params = parameter_truth(truth)
+        for triad, clock_s in window_clock_s.items():
+            accel_walk, gyro_walk = self._units[slot].bias_walk_at(truth.true_time_s(clock_s))
+            walk = (accel_walk if triad == "accel" else gyro_walk).mean(axis=0)
             for axis, offset in zip("xyz", walk, strict=True):
                 params[f"{triad}.b.{axis}"] += float(offset)
         return params

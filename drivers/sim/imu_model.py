@@ -287,13 +287,24 @@ class ImuSimulator:
         self._last_t: float | None = None
         self._accel_walk = np.zeros(3)
         self._gyro_walk = np.zeros(3)
-        self._walk_sums = np.zeros((2, 3))
-        self._walk_samples = 0
+        self._walk_history: list[tuple[float, FloatArray, FloatArray]] = []
 
-    def mean_bias_walk(self) -> tuple[FloatArray, FloatArray]:
-        """Mean bias-walk offset (accel m/s^2, gyro rad/s) over every sample produced so far."""
-        mean = self._walk_sums / max(self._walk_samples, 1)
-        return mean[0].copy(), mean[1].copy()
+    def bias_walk_at(self, t_true: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Bias-walk offsets (accel m/s^2, gyro rad/s), (n, 3) each, at true times (s).
+
+        Interpolated in the history kept at the end of every block produced.
+        """
+        times = np.atleast_1d(np.asarray(t_true, dtype=float))
+        if not self._walk_history:
+            return np.zeros((times.size, 3)), np.zeros((times.size, 3))
+        history_t = np.array([entry[0] for entry in self._walk_history])
+        walks = []
+        for column in (1, 2):
+            values = np.array([entry[column] for entry in self._walk_history])
+            walks.append(
+                np.stack([np.interp(times, history_t, values[:, k]) for k in range(3)], -1)
+            )
+        return walks[0], walks[1]
 
     def outputs(self, t_true: ArrayLike, gimbal: GimbalTrajectory, rate_hz: float) -> ImuOutputs:
         """Outputs at strictly increasing true sample times (s), later than any earlier call.
@@ -330,8 +341,7 @@ class ImuSimulator:
         accel_noise = truth.accel_noise_density * root_rate * self._rng.standard_normal(shape)
         gyro_noise = truth.gyro_noise_density * root_rate * self._rng.standard_normal(shape)
         self._accel_walk, self._gyro_walk = accel_walk[-1], gyro_walk[-1]
-        self._walk_sums += (accel_walk.sum(axis=0), gyro_walk.sum(axis=0))
-        self._walk_samples += t.size
+        self._walk_history.append((float(t[-1]), accel_walk[-1].copy(), gyro_walk[-1].copy()))
         self._last_t = float(t[-1])
         accel = (
             x.specific_force @ truth.accel_K.T

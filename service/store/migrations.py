@@ -156,7 +156,18 @@ def _v1_initial(conn: Connection) -> None:
                 )
 
 
-MIGRATIONS: Final[tuple[Migration, ...]] = (_v1_initial,)
+def _v2_window_time_and_bias_drift(conn: Connection) -> None:
+    """Windows record their mean sample time; calibrations their estimated bias drift.
+
+    Both columns are nullable: windows and calibrations stored before this
+    version have neither, and they are never rewritten.
+    """
+    double, json = (kind().compile(dialect=conn.dialect) for kind in (Double, JSON))
+    conn.exec_driver_sql(f"ALTER TABLE windows ADD COLUMN sample_time_s {double}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN bias_drift {json}")
+
+
+MIGRATIONS: Final[tuple[Migration, ...]] = (_v1_initial, _v2_window_time_and_bias_drift)
 SCHEMA_VERSION: Final = len(MIGRATIONS)
 
 

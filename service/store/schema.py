@@ -106,6 +106,7 @@ windows = Table(
     Column("time_offset_sigma_s", Double, nullable=False),
     Column("rejected_frames", Integer, nullable=False),
     Column("lost_samples", Integer, nullable=False),
+    Column("sample_time_s", Double),
     ForeignKeyConstraint(["run_id", "slot"], ["run_slots.run_id", "run_slots.slot"]),
     UniqueConstraint("run_id", "slot", "sequence"),
     sqlite_autoincrement=True,
@@ -125,6 +126,7 @@ calibrations = Table(
     Column("condition", JSON, nullable=False),
     Column("window_ids", JSON, nullable=False),
     Column("created_at", String, nullable=False),
+    Column("bias_drift", JSON),
     UniqueConstraint("serial", "version"),
     sqlite_autoincrement=True,
 )

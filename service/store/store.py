@@ -400,7 +400,7 @@ def _window_row(record: WindowRecord) -> dict[str, Any]:
         elif isinstance(column.type, Integer):
             row[name] = operator.index(value)
         elif isinstance(column.type, Float):
-            row[name] = _finite(name, value)
+            row[name] = None if value is None and column.nullable else _finite(name, value)
         else:
             row[name] = value
     return row
@@ -429,6 +429,13 @@ def _calibration_row(record: CalibrationRecord) -> dict[str, Any]:
         "residual_rms": _finite_map("residual_rms", record.residual_rms),
         "condition": _finite_map("condition", record.condition),
         "window_ids": [operator.index(window_id) for window_id in record.window_ids],
+        "bias_drift": {
+            name: {
+                "estimate": _finite(f"{name}.estimate", estimate.estimate),
+                "sigma": _finite(f"{name}.sigma", estimate.sigma),
+            }
+            for name, estimate in record.bias_drift.items()
+        },
     }
 
 
@@ -444,6 +451,9 @@ def _calibration(row: Mapping[Any, Any]) -> CalibrationRecord:
         residual_rms=row["residual_rms"],
         condition=row["condition"],
         window_ids=row["window_ids"],
+        bias_drift={
+            name: ParameterEstimate(**value) for name, value in (row["bias_drift"] or {}).items()
+        },
         created_at=row["created_at"],
         id=row["id"],
     )

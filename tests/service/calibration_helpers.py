@@ -27,7 +27,7 @@ def calibrate(
             [load_profile(p) for p in profiles],
         )
     )
-    return result, bench_truths(bench)
+    return result, bench_truths(bench, store, result.run_id)
 
 
 def normalised_errors(result: RunResult, truths: dict[int, dict[str, float]]) -> np.ndarray:

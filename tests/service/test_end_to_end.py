@@ -33,8 +33,9 @@ def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
         errors.append(normalised_errors(result, truths))
     values = np.concatenate(errors)
     assert len(values) == 20 * 24
-    assert 0.7 < values.std() < 1.4
-    assert np.max(np.abs(values)) < 5.0
+    summary = f"std {values.std():.2f}, worst {np.max(np.abs(values)):.2f}"
+    assert 0.7 < values.std() < 1.4, summary
+    assert np.max(np.abs(values)) < 5.0, summary
 
 
 def test_nominal_rate_shortcut_is_wrong(store: Store) -> None:

@@ -68,7 +68,8 @@ def test_sigmas_are_honest_monte_carlo() -> None:
 def test_predicted_sigma_matches_design() -> None:
     """DESIGN.md 2: balanced 24 gives bias 0.204 and scale 0.354 per unit window noise (g units)."""
     reference = balanced_references(g=1.0)
-    covariance = solver.parameter_covariance_unit(reference, np.ones(len(reference)))
+    design = solver.design_matrix(reference)
+    covariance = solver.parameter_covariance(design, np.ones(len(reference)))
     np.testing.assert_allclose(
         np.sqrt(np.diag(covariance)), [1 / np.sqrt(24), *[1 / np.sqrt(8)] * 3]
     )
@@ -88,3 +89,32 @@ def test_parameter_names_follow_the_contract() -> None:
     assert names[:3] == ["gyro.b.x", "gyro.b.y", "gyro.b.z"]
     assert names[3:6] == ["gyro.K.xx", "gyro.K.xy", "gyro.K.xz"]
     assert names[-1] == "gyro.K.zz" and len(names) == 12
+
+
+def test_linear_bias_drift_is_modelled_when_times_are_given() -> None:
+    """A drift during a one-way plan biases K unless the time column models it."""
+    rng = np.random.default_rng(11)
+    K, bias = random_truth(rng)
+    angles = np.deg2rad(np.arange(72) * 5.0)
+    reference = 9.8 * np.column_stack(
+        [np.sin(angles), np.sin(angles) * np.cos(angles), np.cos(angles)]
+    )
+    time = np.arange(72) * 35.0
+    drift = np.array([2e-6, -3e-6, 1e-6])  # per second
+    noise = 2e-5
+    centred = time - time.mean()
+    measured = reference @ K.T + bias + np.outer(centred, drift)
+    measured += rng.normal(0, noise, measured.shape)
+    errors = np.full_like(measured, noise)
+    plain = solver.solve_triad(reference, measured, errors)
+    modelled = solver.solve_triad(reference, measured, errors, time)
+    assert modelled.bias_drift is not None and modelled.bias_drift_sigma is not None
+    assert np.all(np.abs(modelled.bias_drift - drift) < 4 * modelled.bias_drift_sigma)
+    assert np.all(np.abs(modelled.K - K) < 4 * modelled.K_sigma)
+    assert np.max(np.abs(plain.K - K) / plain.K_sigma) > 10
+
+
+def test_degenerate_window_times_are_refused() -> None:
+    reference = balanced_references()
+    with pytest.raises(solver.SolverError, match="bias drift cannot be separated"):
+        solver.solve_triad(reference, reference, None, np.zeros(len(reference)))

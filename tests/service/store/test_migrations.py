@@ -131,3 +131,53 @@ def test_sqlite_connections_are_configured(engine: Engine) -> None:
         assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
         assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
         assert conn.exec_driver_sql("PRAGMA busy_timeout").scalar() == schema.BUSY_TIMEOUT_MS
+
+
+WINDOW_VECTORS = (
+    "measured_specific_force",
+    "measured_angular_rate",
+    "specific_force_std",
+    "angular_rate_std",
+    "specific_force_standard_error",
+    "angular_rate_standard_error",
+    "reference_specific_force",
+    "reference_angular_rate",
+    "reference_rate_sigma",
+    "start_position_deg",
+    "mean_rate_deg_s",
+)
+
+
+def test_version_1_rows_survive_the_upgrade_to_version_2(tmp_path: Path) -> None:
+    """A database written at schema 1 upgrades in place; its windows read back without times."""
+    target = tmp_path / "old.sqlite"
+    engine = schema.create_store_engine(URL.create("sqlite", database=str(target)))
+    with schema.begin_write(engine) as conn:
+        migrations.MIGRATIONS[0](conn)
+        migrations.schema_version.create(conn)
+        conn.execute(text("INSERT INTO schema_version VALUES (1, '2026-01-01T00:00:00+00:00')"))
+        conn.execute(text("INSERT INTO units VALUES ('0388A1F2', 'P', 'L', 'now')"))
+        conn.execute(
+            text(
+                "INSERT INTO runs (station, status, profiles, profile_hash, config, "
+                "created_at) VALUES ('s', 'completed', '[]', 'h', '{}', 'now')"
+            )
+        )
+        conn.execute(text("INSERT INTO run_slots VALUES (1, 1, '0388A1F2', 'L', 'P')"))
+        vectors = list(WINDOW_VECTORS)
+        columns = ["run_id", "slot", "sequence", "profile", "step_index", "kind"]
+        columns += ["sample_count", "duration_s", *vectors, "temperature_c", "time_offset_s"]
+        columns += ["time_offset_sigma_s", "rejected_frames", "lost_samples"]
+        values = ["1", "1", "0", "'p'", "1", "'static'", "3000", "30.0"]
+        values += ["'[0.0, 0.0, 9.8]'"] * len(vectors) + ["35.0", "0.0", "0.0", "0", "0"]
+        conn.execute(
+            text(f"INSERT INTO windows ({', '.join(columns)}) VALUES ({', '.join(values)})")
+        )
+    engine.dispose()
+    with Store.open(target) as store:
+        (window,) = store.windows(1)
+        assert window.sample_time_s is None and window.sample_count == 3000
+    engine = schema.create_store_engine(URL.create("sqlite", database=str(target)))
+    with engine.connect() as conn:
+        assert current_version(conn) == SCHEMA_VERSION == 2
+    engine.dispose()

@@ -6,6 +6,7 @@ nothing of where they come from (simulator, serial port, TCP).
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import io
 import time
@@ -121,8 +122,13 @@ async def execute_run(
     profiles: Sequence[Profile],
     raw_dir: Path | None = None,
     on_progress: Callable[[Progress], None] | None = None,
+    abort: asyncio.Event | None = None,
 ) -> RunResult:
-    """Calibrate the requested slots: run every profile, commit windows, solve each unit."""
+    """Calibrate the requested slots: run every profile, commit windows, solve each unit.
+
+    Setting ``abort`` stops the run at the next poll; the table is brought to
+    a safe stop and the run is marked aborted, its committed windows kept.
+    """
     started = time.monotonic()
     busy = store.running_run(station.name)
     if busy is not None:
@@ -147,6 +153,7 @@ async def execute_run(
         slots=[(r.slot, r.serial, r.lot, r.part) for r in requests],
     )
     result = RunResult(run_id=run_id, lots={r.slot: r.lot for r in requests})
+    sequencer: Sequencer | None = None
     try:
         await table.connect()
         setups = []
@@ -178,14 +185,20 @@ async def execute_run(
             timeouts=Timeouts(command_s=station.turntable.timeout_s),
             keep_raw=station.store.keep_raw,
             on_progress=on_progress,
+            abort=abort,
         )
         store.set_run_status(run_id, "running")
         await sequencer.run(profiles, step_timeouts)
     except RunAborted as error:
         store.set_run_status(run_id, "aborted", str(error))
         raise RunError(f"run {run_id} aborted: {error}") from None
+    except (asyncio.CancelledError, KeyboardInterrupt):
+        store.set_run_status(run_id, "aborted", "interrupted by the operator")
+        raise
     except Exception as error:
         reason = f"{type(error).__name__}: {error}"
+        if sequencer is not None and sequencer.safe_stop_failure:
+            reason += f"; {sequencer.safe_stop_failure}"
         store.set_run_status(run_id, "failed", reason)
         raise RunError(f"run {run_id} failed: {reason}") from error
     if station.store.keep_raw and raw_dir is not None:

@@ -89,6 +89,7 @@ class Sequencer:
         timeouts: Timeouts | None = None,
         keep_raw: bool = True,
         on_progress: Callable[[Progress], None] | None = None,
+        abort: asyncio.Event | None = None,
     ) -> None:
         self.table = table
         self.slots = list(slots)
@@ -99,7 +100,7 @@ class Sequencer:
         self.on_progress = on_progress
         self.streams = {setup.slot: SlotStream(keep_all=keep_raw) for setup in self.slots}
         self.stats = RunStats()
-        self._abort = asyncio.Event()
+        self._abort = abort or asyncio.Event()
         self._reader_error: BaseException | None = None
         self._sequence = 0
         self.safe_stop_failure: str | None = None

@@ -1,0 +1,81 @@
+"""Abort and faults: the table ends in a safe stop and committed windows stay."""
+
+import asyncio
+from collections.abc import Callable
+
+import pytest
+
+from drivers.sim import SimBench
+from service.profiles import load_profile
+from service.runner import RunError, SlotRequest, execute_run
+from service.sequencer import Progress
+from service.simulated import build_bench
+from service.store import Store
+from tests.conftest import sim_station
+
+SERIAL = "0388A1F2"
+
+
+def run_with(
+    store: Store, react: Callable[[SimBench, Progress, asyncio.Event], None]
+) -> tuple[SimBench, int]:
+    """Run accel-24 on one slot, calling ``react`` on every progress event; expect RunError."""
+    station = sim_station(1)
+    bench = build_bench(station, {1: SERIAL})
+    abort = asyncio.Event()
+
+    async def go() -> None:
+        await execute_run(
+            station,
+            store,
+            bench.turntable(0.2),
+            {1: bench.imu(1)},
+            [SlotRequest(1, SERIAL, "L", "P")],
+            [load_profile("accel-24"), load_profile("gyro-quick")],
+            on_progress=lambda progress: react(bench, progress, abort),
+            abort=abort,
+        )
+
+    with pytest.raises(RunError) as failure:
+        asyncio.run(go())
+    (run,) = store.runs()
+    assert str(run["id"]) in str(failure.value)
+    return bench, run["id"]
+
+
+def test_abort_stops_the_table_and_keeps_committed_windows(store: Store) -> None:
+    def react(bench: SimBench, progress: Progress, abort: asyncio.Event) -> None:
+        if progress.step == 4:
+            abort.set()
+
+    bench, run_id = run_with(store, react)
+    run = store.run(run_id)
+    assert (run["status"], run["reason"]) == ("aborted", "aborted by request")
+    assert [w.step_index for w in store.windows(run_id)] == [1, 2, 3]
+    assert bench.commands[-1].name == "safe_stop"
+    assert store.history(SERIAL) == []
+
+
+def test_interlock_fault_in_a_window_fails_the_run_with_its_reason(store: Store) -> None:
+    def react(bench: SimBench, progress: Progress, abort: asyncio.Event) -> None:
+        if progress.step == 2 and progress.phase == "recording" and progress.window_fraction > 0.3:
+            bench.open_interlock_fault()
+
+    bench, run_id = run_with(store, react)
+    run = store.run(run_id)
+    assert run["status"] == "failed" and "interlock fault during a window" in run["reason"]
+    assert [w.step_index for w in store.windows(run_id)] == [1]
+    assert bench.commands[-1].name == "safe_stop"
+
+
+def test_lost_link_times_out_and_says_so(store: Store) -> None:
+    def react(bench: SimBench, progress: Progress, abort: asyncio.Event) -> None:
+        if progress.step == 3:
+            bench.drop_link()
+
+    _, run_id = run_with(store, react)
+    run = store.run(run_id)
+    assert run["status"] == "failed"
+    assert "TurntableTimeout: no reply from the table within 0.2 s" in run["reason"]
+    assert "safe stop failed" in run["reason"]
+    assert [w.step_index for w in store.windows(run_id)] == [1, 2]

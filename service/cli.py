@@ -128,6 +128,16 @@ def write_json(path: Path | None, payload: dict[str, Any]) -> None:
         path.write_text(json.dumps(payload, indent=2), encoding="utf-8")
 
 
+def sigma_table(triad: str, sigma: dict[str, float]) -> Table:
+    """Predicted 1-sigmas as a matrix: one row per output axis, bias then K columns."""
+    bias_unit = report_scale(f"{triad}.b.x")[1]
+    table = Table(f"{triad} axis", f"bias ({bias_unit})", "K .x (ppm)", "K .y (ppm)", "K .z (ppm)")
+    for row in "xyz":
+        cells = [sigma[f"{triad}.b.{row}"], *(sigma[f"{triad}.K.{row}{col}"] for col in "xyz")]
+        table.add_row(row, *(f"{value:.4g}" for value in cells))
+    return table
+
+
 @app.command()
 def demo(
     speed: Annotated[float, typer.Option(help="Simulated-bench speed-up over real time.")] = 100.0,
@@ -180,13 +190,10 @@ def profile_check(
                 f"condition {design.condition:.2f}"
             )
             if design.sigma:
-                table = Table("parameter", "predicted 1-sigma", "unit")
-                for name, sigma in design.sigma.items():
-                    table.add_row(name, f"{sigma:.4g}", report_scale(name)[1])
-                console.print(table)
-        console.print(
-            f"total run time {check.total_time_s / 60:.1f} min ({check.dwell_s / 60:.1f} min dwell)"
-        )
+                console.print(sigma_table(triad, design.sigma))
+        drift = "modelled" if station.solver.bias_drift else "not modelled"
+        minutes = f"{check.total_time_s / 60:.1f} min ({check.dwell_s / 60:.1f} min dwell)"
+        console.print(f"total run time {minutes}; bias drift {drift}")
         if check.errors:
             for problem in check.errors:
                 errors.print(f"[red]rejected:[/red] {problem}", highlight=False)

@@ -1,11 +1,14 @@
 """The command-line contract: profile check, run --json, errors as one line."""
 
+import hashlib
 import json
 from pathlib import Path
 
+import numpy as np
 from typer.testing import CliRunner
 
 from service.cli import app
+from service.store import Store
 
 runner = CliRunner()
 
@@ -81,3 +84,38 @@ def test_unknown_serial_and_unwritable_store(tmp_path: Path) -> None:
     blocker.write_text("")
     result = runner.invoke(app, ["units", "--db", str(blocker / "db.sqlite")])
     assert result.exit_code == 2 and "cannot open store" in result.output
+
+
+def test_plan_beyond_the_table_limits_is_refused_before_anything_moves(tmp_path: Path) -> None:
+    station = tmp_path / "limited.toml"
+    limits = "[turntable.limits.middle]\nposition_min_deg = -90.0\nposition_max_deg = 90.0\n"
+    station.write_text(STATION + limits)
+    result = runner.invoke(app, ["profile", "check", "paper-accel-72", "--config", str(station)])
+    assert result.exit_code == 1
+    assert "middle" in result.output and "95" in result.output
+    db = tmp_path / "db.sqlite"
+    arguments = ["run", "--profile", "paper-accel-72", "--profile", "gyro-quick"]
+    arguments += ["--serial", "1=0388A1F2", "--config", str(station), "--db", str(db)]
+    refused = runner.invoke(app, arguments)
+    assert refused.exit_code == 2 and "plan refused" in refused.output
+    listed = runner.invoke(app, ["units", "--db", str(db)])
+    assert "0388A1F2" not in listed.output
+
+
+def test_raw_samples_are_kept_with_their_hash(tmp_path: Path) -> None:
+    station = tmp_path / "station.toml"
+    station.write_text(STATION)
+    db = tmp_path / "db.sqlite"
+    arguments = ["run", "--profile", "accel-24", "--profile", "gyro-quick"]
+    arguments += ["--serial", "1=0388A1F2", "--config", str(station), "--db", str(db)]
+    assert runner.invoke(app, arguments).exit_code == 0
+    store = Store.open(db)
+    (run,) = store.runs()
+    store.close()
+    raw = Path(run["raw_path"])
+    assert raw.parent == tmp_path / "raw"
+    assert hashlib.sha256(raw.read_bytes()).hexdigest() == run["raw_sha256"]
+    with np.load(raw) as arrays:
+        counter = arrays["slot1/counter"]
+        assert arrays["slot1/angular_rate"].shape == (len(counter), 3)
+        assert np.all(np.diff(counter) == 1)

@@ -56,9 +56,20 @@ class TableLimits(_Strict):
         return (self.outer, self.middle, self.inner)
 
 
+class SerialLine(_Strict):
+    """Serial line settings; ignored for ``socket://`` URLs and ptys."""
+
+    baudrate: int = Field(default=115200, gt=0)
+    bytesize: Literal[7, 8] = 8
+    parity: Literal["N", "E", "O"] = "N"
+    stopbits: Literal[1, 2] = 1
+
+
 class TurntableConfig(_Strict):
     driver: Literal["acl", "modbus-az", "canopen-402", "sim"] = "sim"
     url: str = ""
+    serial: SerialLine = SerialLine()
+    axes: Annotated[list[int], Field(min_length=3, max_length=3)] = [1, 2, 3]
     geometry: Literal["zyx"] = "zyx"
     signs: Annotated[list[int], Field(min_length=3, max_length=3)] = [1, 1, 1]
     zero_offset_deg: Triple = [0.0, 0.0, 0.0]
@@ -67,10 +78,14 @@ class TurntableConfig(_Strict):
     poll_interval_s: float = Field(default=0.01, gt=0.0, le=1.0)
 
     @model_validator(mode="after")
-    def _signs(self) -> TurntableConfig:
+    def _consistent(self) -> TurntableConfig:
         for sign in self.signs:
             if sign not in (-1, 1):
                 raise ValueError(f"signs must be +1 or -1, got {sign}")
+        if len(set(self.axes)) != 3 or not all(1 <= axis <= 8 for axis in self.axes):
+            raise ValueError(f"axes must be three different controller axes 1..8, got {self.axes}")
+        if self.driver != "sim" and not self.url:
+            raise ValueError(f"url is required for driver {self.driver!r}")
         return self
 
 
@@ -81,6 +96,14 @@ class SlotConfig(_Strict):
     rate_hz: float = Field(default=100.0, gt=0.0, le=4000.0)
     mounting_deg: Triple = [0.0, 0.0, 0.0]
     lever_arm_m: Triple = [0.0, 0.0, 0.0]
+    serial: SerialLine = SerialLine()
+    sim_serial: str | None = Field(default=None, pattern=r"^[0-9A-Za-z_-]{1,32}$")
+
+    @model_validator(mode="after")
+    def _url(self) -> SlotConfig:
+        if self.format != "sim" and not self.url:
+            raise ValueError(f"url is required for format {self.format!r}")
+        return self
 
 
 class StoreConfig(_Strict):

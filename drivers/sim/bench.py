@@ -29,6 +29,7 @@ from drivers.sim.imu_model import (
     Site,
     parameter_truth,
 )
+from drivers.sim.truth import UnitTruth
 from drivers.turntable.base import (
     AXES,
     AxesReading,
@@ -137,24 +138,23 @@ class SimBench:
         """True parameters of the IMU in ``slot``."""
         return self._truths[slot]
 
+    def unit_truth(self, slot: int) -> UnitTruth:
+        """The truth record of the unit in ``slot`` (walk history on its sample clock)."""
+        truth = self._truths[slot]
+        times, accel_walk, gyro_walk = self._units[slot].walk_history()
+        return UnitTruth(
+            truth.serial, parameter_truth(truth), truth.sample_clock_s(times), accel_walk, gyro_walk
+        )
+
     def run_truth(
         self, slot: int, window_clock_s: Mapping[str, Sequence[float]]
     ) -> dict[str, float]:
-        """The 24 true parameters of ``slot``, biases as the unit had them while measured.
+        """The 24 true parameters of ``slot``, each triad's bias averaged over its windows.
 
         ``window_clock_s`` gives, per triad ("accel", "gyro"), the mean sample
-        times (IMU clock, s) of the windows a calibration used; the bias walk
-        averaged over those instants is added to that triad's initial bias,
-        because that is the bias any calibration of those windows estimates.
+        times (IMU clock, s) of the windows a calibration used.
         """
-        truth = self._truths[slot]
-        params = parameter_truth(truth)
-        for triad, clock_s in window_clock_s.items():
-            accel_walk, gyro_walk = self._units[slot].bias_walk_at(truth.true_time_s(clock_s))
-            walk = (accel_walk if triad == "accel" else gyro_walk).mean(axis=0)
-            for axis, offset in zip("xyz", walk, strict=True):
-                params[f"{triad}.b.{axis}"] += float(offset)
-        return params
+        return self.unit_truth(slot).at_windows(window_clock_s)
 
     def rate_hz(self, slot: int) -> float:
         """The slot's configured output rate (Hz), for servers that stream unprompted."""

@@ -289,22 +289,14 @@ class ImuSimulator:
         self._gyro_walk = np.zeros(3)
         self._walk_history: list[tuple[float, FloatArray, FloatArray]] = []
 
-    def bias_walk_at(self, t_true: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Bias-walk offsets (accel m/s^2, gyro rad/s), (n, 3) each, at true times (s).
-
-        Interpolated in the history kept at the end of every block produced.
-        """
-        times = np.atleast_1d(np.asarray(t_true, dtype=float))
+    def walk_history(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(true times (n,), accel walk (n, 3) m/s^2, gyro walk (n, 3) rad/s) at block ends."""
         if not self._walk_history:
-            return np.zeros((times.size, 3)), np.zeros((times.size, 3))
-        history_t = np.array([entry[0] for entry in self._walk_history])
-        walks = []
-        for column in (1, 2):
-            values = np.array([entry[column] for entry in self._walk_history])
-            walks.append(
-                np.stack([np.interp(times, history_t, values[:, k]) for k in range(3)], -1)
-            )
-        return walks[0], walks[1]
+            return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+        times = np.array([entry[0] for entry in self._walk_history])
+        accel = np.array([entry[1] for entry in self._walk_history])
+        gyro = np.array([entry[2] for entry in self._walk_history])
+        return times, accel, gyro
 
     def outputs(self, t_true: ArrayLike, gimbal: GimbalTrajectory, rate_hz: float) -> ImuOutputs:
         """Outputs at strictly increasing true sample times (s), later than any earlier call.

@@ -182,7 +182,10 @@ async def execute_run(
             store,
             run_id,
             poll_interval_s=station.turntable.poll_interval_s,
-            timeouts=Timeouts(command_s=station.turntable.timeout_s),
+            timeouts=Timeouts(
+                command_s=station.turntable.timeout_s,
+                safe_stop_retry_s=station.turntable.safe_stop_retry_s,
+            ),
             keep_raw=station.store.keep_raw,
             on_progress=on_progress,
             abort=abort,

@@ -64,6 +64,7 @@ class Timeouts:
     imu_block_s: float = 2.0
     motion_margin_s: float = 30.0
     window_margin_s: float = 30.0
+    safe_stop_retry_s: float = 10.0
 
 
 @dataclass
@@ -263,11 +264,24 @@ class Sequencer:
             await self._safe_stop()
 
     async def _safe_stop(self) -> None:
-        """Stop every axis and open the interlock; a failure is kept in ``safe_stop_failure``."""
+        """Stop every axis and open the interlock, reconnecting while the link is down.
+
+        Retries for ``safe_stop_retry_s``; a stop that never got through is
+        kept in ``safe_stop_failure`` for the run's reason.
+        """
         for setup in self.slots:
             with contextlib.suppress(ImuError, TimeoutError):
                 await asyncio.wait_for(setup.imu.stop(), self.timeouts.command_s)
-        try:
-            await asyncio.wait_for(self.table.safe_stop(), self.timeouts.command_s * 5)
-        except (TurntableError, TimeoutError) as error:
-            self.safe_stop_failure = f"safe stop failed: {error or type(error).__name__}"
+        deadline = time.monotonic() + self.timeouts.safe_stop_retry_s
+        while True:
+            try:
+                await asyncio.wait_for(self.table.safe_stop(), self.timeouts.command_s * 5)
+                return
+            except (TurntableError, TimeoutError) as error:
+                if time.monotonic() > deadline:
+                    self.safe_stop_failure = f"safe stop failed: {error or type(error).__name__}"
+                    return
+            await asyncio.sleep(min(0.5, self.timeouts.safe_stop_retry_s / 4))
+            with contextlib.suppress(TurntableError, TimeoutError):
+                await self.table.close()
+                await asyncio.wait_for(self.table.connect(), self.timeouts.command_s)

@@ -75,6 +75,7 @@ class TurntableConfig(_Strict):
     zero_offset_deg: Triple = [0.0, 0.0, 0.0]
     limits: TableLimits = TableLimits()
     timeout_s: float = Field(default=2.0, gt=0.0)
+    safe_stop_retry_s: float = Field(default=10.0, ge=0.0)
     poll_interval_s: float = Field(default=0.01, gt=0.0, le=1.0)
 
     @model_validator(mode="after")

@@ -17,10 +17,14 @@ SERIAL = "0388A1F2"
 
 
 def run_with(
-    store: Store, react: Callable[[SimBench, Progress, asyncio.Event], None]
+    store: Store,
+    react: Callable[[SimBench, Progress, asyncio.Event], None],
+    safe_stop_retry_s: float = 0.5,
 ) -> tuple[SimBench, int]:
     """Run accel-24 on one slot, calling ``react`` on every progress event; expect RunError."""
     station = sim_station(1)
+    table = station.turntable.model_copy(update={"safe_stop_retry_s": safe_stop_retry_s})
+    station = station.model_copy(update={"turntable": table})
     bench = build_bench(station, {1: SERIAL})
     abort = asyncio.Event()
 
@@ -79,3 +83,19 @@ def test_lost_link_times_out_and_says_so(store: Store) -> None:
     assert "TurntableTimeout: no reply from the table within 0.2 s" in run["reason"]
     assert "safe stop failed" in run["reason"]
     assert [w.step_index for w in store.windows(run_id)] == [1, 2]
+
+
+def test_safe_stop_is_delivered_when_the_link_returns(store: Store) -> None:
+    dropped: list[bool] = []
+
+    def react(bench: SimBench, progress: Progress, abort: asyncio.Event) -> None:
+        if progress.step == 3 and not dropped:
+            dropped.append(True)
+            bench.drop_link()
+            asyncio.get_running_loop().call_later(1.0, bench.restore_link)
+
+    bench, run_id = run_with(store, react, safe_stop_retry_s=5.0)
+    run = store.run(run_id)
+    assert run["status"] == "failed" and "no reply from the table" in run["reason"]
+    assert "safe stop failed" not in run["reason"]
+    assert bench.commands[-1].name == "safe_stop"

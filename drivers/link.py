@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import select
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -78,19 +80,52 @@ class ByteLink:
             )
         except (serial.SerialException, OSError, ValueError, TimeoutError) as error:
             raise LinkError(f"cannot open {self.url}: {error or 'timed out'}") from None
+        self._no_delay(self._port)
         self._stopping.clear()
         self._thread = threading.Thread(
             target=self._read_loop, name=f"link {self.url}", daemon=True
         )
         self._thread.start()
 
+    @staticmethod
+    def _no_delay(port: serial.SerialBase) -> None:
+        """Send small writes at once on ``socket://`` (pyserial leaves Nagle's batching on)."""
+        connection = getattr(port, "_socket", None)  # pyserial's socket:// transport
+        if isinstance(connection, socket.socket):
+            with contextlib.suppress(OSError):
+                connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    @staticmethod
+    def _read_some(port: serial.SerialBase) -> bytes:
+        """Whatever has arrived (up to 64 KiB), waiting at most 50 ms.
+
+        pyserial's ``socket://`` reports at most 1 byte waiting, which would
+        make it one byte per read: there the socket is read directly.
+        """
+        connection = getattr(port, "_socket", None)
+        if isinstance(connection, socket.socket):
+            readable, _, _ = select.select([connection], [], [], 0.05)
+            if not readable:
+                return b""
+            data = connection.recv(65536)
+            if not data:
+                raise serial.SerialException("connection closed by the peer")
+            return data
+        return bytes(port.read(max(1, port.in_waiting)))
+
     def _read_loop(self) -> None:
         port, loop = self._port, self._loop
         assert port is not None and loop is not None
         while not self._stopping.is_set():
             try:
-                data = port.read(max(1, port.in_waiting))
-            except (serial.SerialException, OSError, TypeError, AttributeError) as error:
+                data = self._read_some(port)
+            except (
+                serial.SerialException,
+                OSError,
+                TypeError,
+                AttributeError,
+                ValueError,
+            ) as error:
                 if not self._stopping.is_set():
                     self._deliver(loop, LinkError(f"{self.url}: link lost: {error}"))
                 return
@@ -121,19 +156,22 @@ class ByteLink:
         return item
 
     def pending(self) -> list[Chunk]:
-        """Every chunk already received and not yet read (no waiting)."""
+        """Every chunk already received and not yet read (no waiting).
+
+        A link failure behind them stays queued: the next ``read`` raises it.
+        """
         chunks = []
         while not self._queue.empty():
             item = self._queue.get_nowait()
             if isinstance(item, BaseException):
-                raise item
+                self._queue.put_nowait(item)  # the reader has stopped: nothing can follow it
+                break
             chunks.append(item)
         return chunks
 
     def discard_input(self) -> None:
-        """Drop everything received so far (before a fresh exchange)."""
-        with contextlib.suppress(LinkError):
-            self.pending()
+        """Drop the data received so far (before a fresh exchange); a link failure stays queued."""
+        self.pending()
 
     async def close(self) -> None:
         """Stop the reader and close the port."""
@@ -144,4 +182,4 @@ class ByteLink:
             self._thread = None
         if port is not None:
             with contextlib.suppress(serial.SerialException, OSError):
-                port.close()
+                await asyncio.to_thread(port.close)  # socket:// close sleeps a while

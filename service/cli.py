@@ -16,11 +16,13 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from service import sequencer
+from service.connections import DriverConfigError, apply_overrides, build_drivers
 from service.demo import run_demo
 from service.design import NoiseSpec, NoiseSpecError, check_plan
 from service.profiles import ProfileError, load_profile
 from service.runner import RunError, RunResult, SlotRequest, execute_run, solve_run
-from service.simulated import bench_truths, build_bench
+from service.simulate import serve_simulator
+from service.simulated import bench_truths
 from service.solver import SolverError
 from service.station import StationConfig, StationConfigError, default_sim_station, load_station
 from service.store import Store, StoreError
@@ -39,6 +41,7 @@ KNOWN_ERRORS = (
     RunError,
     SolverError,
     NoiseSpecError,
+    DriverConfigError,
     ValueError,
 )
 
@@ -231,36 +234,62 @@ def run(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the result here.")] = None,
     db: DbOption = None,
 ) -> None:
-    """Calibrate the units in the given slots (simulated bench in this version)."""
+    """Calibrate the units in the given slots, on the station's table and IMUs."""
 
     def body() -> None:
         serials = parse_serials(serial)
-        station = station_for(config, serials)
-        if turntable or imu or station.turntable.driver != "sim":
-            raise RunError(
-                "this version drives only the simulated bench (driver 'sim'); "
-                "the ACL, Modbus and CANopen drivers are not built yet"
-            )
+        station = apply_overrides(station_for(config, serials), turntable, imu or [])
         plan = [load_profile(name) for name in profile]
         requests = [SlotRequest(slot, s, lot, part) for slot, s in sorted(serials.items())]
-        bench = build_bench(station, serials)
+        drivers = build_drivers(station, serials)
         with opened_store(db) as (store, raw_dir), progress_bar() as progress:
             result = asyncio.run(
                 execute_run(
                     station,
                     store,
-                    bench.turntable(station.turntable.timeout_s),
-                    {slot: bench.imu(slot) for slot in bench.slots},
+                    drivers.turntable,
+                    drivers.imus,
                     requests,
                     plan,
                     raw_dir=raw_dir,
                     on_progress=progress_printer(progress),
                 )
             )
-        with opened_store(db) as (store, _):
-            truths = bench_truths(bench, store, result.run_id)
+            bench = drivers.bench
+            truths = None if bench is None else bench_truths(bench, store, result.run_id)
         print_units(result, truths)
         write_json(json_out, result.as_json(truths))
+
+    guarded(body)
+
+
+@app.command()
+def sim(
+    config: Annotated[Path, typer.Option(help="Station TOML: ports, formats, site, limits.")],
+    speed: Annotated[float | None, typer.Option(help="Speed-up over real time.")] = None,
+    pty: Annotated[bool, typer.Option(help="Serve the turntable on a pty too.")] = False,
+    truth: Annotated[Path | None, typer.Option(help="Write the units' truth here on exit.")] = None,
+) -> None:
+    """Serve the simulated bench: ACL turntable and IMUs on TCP, until Ctrl-C.
+
+    The first line printed is JSON: where each device listens, as DRIVER+URL,
+    and the serial of each simulated unit.
+    """
+
+    def body() -> None:
+        station = load_station(config)
+        if speed is not None:
+            station = station.model_copy(
+                update={"sim": station.sim.model_copy(update={"speed": speed})}
+            )
+
+        def ready(where: dict[str, Any]) -> None:
+            print(json.dumps(where), flush=True)
+            for slot, target in where["imu"].items():
+                errors.print(f"slot {slot}: {target}  serial {where['serials'][slot]}")
+            errors.print(f"turntable: {where['turntable']}  speed {where['speed']:g}x")
+
+        asyncio.run(serve_simulator(station, pty, ready, truth))
 
     guarded(body)
 
@@ -321,3 +350,7 @@ def show(serial: str, db: DbOption = None) -> None:
             console.print(table)
 
     guarded(body)
+
+
+if __name__ == "__main__":
+    app()

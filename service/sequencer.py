@@ -27,7 +27,13 @@ from service.profiles import Profile, StaticStep, Step
 from service.records import WindowKind, WindowRecord
 from service.store import Store
 from service.streams import SlotStream
-from service.windows import SlotKinematics, TableTrack, WindowHeader, reduce_window
+from service.windows import (
+    SlotKinematics,
+    TableTrack,
+    WindowHeader,
+    WindowQualityError,
+    reduce_window,
+)
 
 
 class RunAborted(Exception):
@@ -74,6 +80,7 @@ class RunStats:
     dwell_s: float = 0.0
     samples: int = 0
     windows: int = 0
+    retried_windows: int = 0
     started_host_s: float = field(default_factory=time.monotonic)
 
 
@@ -181,6 +188,7 @@ class Sequencer:
             host_time_s=np.array([r.host_time_s for r in readings]),
             position_deg=np.array([r.position_deg for r in readings]),
             rate_deg_s=np.array([r.rate_deg_s for r in readings]),
+            round_trip_s=np.array([r.round_trip_s for r in readings]),
         )
         return {
             setup.slot: self._reduce(setup, step, targets[setup.slot], track, progress)
@@ -228,7 +236,14 @@ class Sequencer:
             await self._wait_motion(motion_timeout_s)
             await self.table.run_at(step.rates_deg_s)
             await self._wait_motion(motion_timeout_s)
-        records = await self._record(step, progress)
+        for attempt in (1, 2):
+            try:
+                records = await self._record(step, progress)
+                break
+            except WindowQualityError as error:
+                if attempt == 2:
+                    raise WindowQualityError(f"step {progress.step}, second try: {error}") from None
+                self.stats.retried_windows += 1
         for record in records.values():
             self.store.add_window(record)
         self._sequence += 1

@@ -5,10 +5,12 @@ from __future__ import annotations
 import dataclasses
 import zlib
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
+from drivers.sim.truth import UnitTruth
 from service import kinematics
 from service.calibrate import TRIADS, triad_rows
 from service.kinematics import mounting_matrix
@@ -54,18 +56,26 @@ def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
     )
 
 
+def window_times(store: Store, run_id: int, slot: int) -> dict[str, list[float]]:
+    """Per triad, the mean sample times of the windows its calibration used."""
+    windows = store.windows(run_id, slot=slot)
+    times: dict[str, list[float]] = {}
+    for triad in TRIADS:
+        chosen = [w.sample_time_s for w in triad_rows(windows, triad).windows]
+        times[triad] = [t for t in chosen if t is not None]
+    return times
+
+
 def bench_truths(bench: SimBench, store: Store, run_id: int) -> dict[int, dict[str, float]]:
     """The 24 true parameters of every unit of a run, biases as seen by its windows."""
-    truths = {}
-    for slot in bench.slots:
-        windows = store.windows(run_id, slot=slot)
-        clock_s = {
-            triad: [
-                w.sample_time_s
-                for w in triad_rows(windows, triad).windows
-                if w.sample_time_s is not None
-            ]
-            for triad in TRIADS
-        }
-        truths[slot] = bench.run_truth(slot, clock_s)
-    return truths
+    return {slot: bench.run_truth(slot, window_times(store, run_id, slot)) for slot in bench.slots}
+
+
+def file_truths(
+    record: Mapping[str, Any], store: Store, run_id: int
+) -> dict[int, dict[str, float]]:
+    """The same from a truth file written by ``turncal sim --truth`` (slots as strings)."""
+    return {
+        int(slot): UnitTruth.from_json(entry).at_windows(window_times(store, run_id, int(slot)))
+        for slot, entry in record.items()
+    }

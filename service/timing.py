@@ -135,22 +135,3 @@ def estimate_time_base(
         if abs(step[0]) < 1e-3 * np.sqrt(covariance[0, 0]):
             break
     return TimeBase(float(state[0]), float(state[1]), covariance)
-
-
-def unwrap_with_rate(
-    sample_time_s: FloatArray, position_deg: FloatArray, rate_deg_s: FloatArray
-) -> FloatArray:
-    """Unwrap encoder angles (deg, one axis) using the readback rate between readings.
-
-    Continuous axes report angles modulo 360; between readings the axis moved
-    about ``rate * dt``, so each reading is shifted by the whole turns that
-    make it agree with that prediction.
-    """
-    time = np.asarray(sample_time_s, dtype=float)
-    position = np.asarray(position_deg, dtype=float)
-    rate = np.asarray(rate_deg_s, dtype=float)
-    unwrapped = position.copy()
-    for k in range(1, len(position)):
-        expected = unwrapped[k - 1] + 0.5 * (rate[k] + rate[k - 1]) * (time[k] - time[k - 1])
-        unwrapped[k] = position[k] + 360.0 * np.round((expected - position[k]) / 360.0)
-    return unwrapped

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from service import kinematics
 from service.kinematics import Geometry
 from service.records import Vector3, WindowKind, WindowRecord
-from service.timing import ClockMap, TimeBase, estimate_time_base, unwrap_with_rate
+from service.timing import ClockMap, TimeBase, estimate_time_base
 
 FloatArray = NDArray[np.float64]
 
@@ -42,11 +42,32 @@ class WindowSamples:
 
 @dataclass(frozen=True)
 class TableTrack:
-    """Encoder readings taken during a window: host times (n,), angles and rates (n, 3)."""
+    """Encoder readings taken during a window: host times and round trips (n,), angles
+    and rates (n, 3)."""
 
     host_time_s: FloatArray
     position_deg: FloatArray
     rate_deg_s: FloatArray
+    round_trip_s: FloatArray
+
+    def prompt(self) -> TableTrack:
+        """Only the readings whose round trip was short: their time stamps are trustworthy."""
+        limit = 3.0 * float(np.median(self.round_trip_s)) + 1e-4
+        keep = self.round_trip_s <= limit
+        return TableTrack(
+            self.host_time_s[keep],
+            self.position_deg[keep],
+            self.rate_deg_s[keep],
+            self.round_trip_s[keep],
+        )
+
+
+MISFIT_FACTOR = 10.0
+"""Largest accepted ratio of a rate window's residual to its white noise."""
+
+
+class WindowQualityError(ValueError):
+    """The measured rates do not follow the table's trajectory: the window is not usable."""
 
 
 @dataclass(frozen=True)
@@ -96,22 +117,25 @@ def _references(
 def _fit_trajectory(track: TableTrack, clock: ClockMap) -> tuple[float, FloatArray, FloatArray]:
     """Constant-rate trajectory on the sample clock: (t_ref, angle at t_ref, rate).
 
-    The rate is the mean readback rate (precise, unlike reading times); the
-    angle at ``t_ref`` averages every reading. What the reading times get
-    wrong in common is left to the data-driven time offset.
+    The rate is the mean readback rate (precise, unlike reading times). The
+    angle at ``t_ref`` is the circular mean of every prompt reading carried to
+    ``t_ref`` at that rate, so readings of a continuous axis reported modulo
+    360 need no unwrapping. What the reading times get wrong in common is left
+    to the data-driven time base.
     """
-    time = clock.to_sample_time(track.host_time_s)
-    order = np.argsort(time)
-    time = time[order]
+    prompt = track.prompt()
+    time = clock.to_sample_time(prompt.host_time_s)
     t_ref = float(np.mean(time))
-    rate = track.rate_deg_s[order].mean(axis=0)
-    angle = np.empty(3)
-    for axis in range(3):
-        unwrapped = unwrap_with_rate(
-            time, track.position_deg[order, axis], track.rate_deg_s[order, axis]
-        )
-        angle[axis] = np.mean(unwrapped - rate[axis] * (time - t_ref))
+    rate = prompt.rate_deg_s.mean(axis=0)
+    carried = np.deg2rad(prompt.position_deg - np.outer(time - t_ref, rate))
+    angle = np.rad2deg(np.angle(np.exp(1j * carried).mean(axis=0)))
     return t_ref, angle, rate
+
+
+def _white_noise_std(values: FloatArray) -> FloatArray:
+    """Per-axis white-noise std from first differences (blind to slow signal)."""
+    result: FloatArray = np.std(np.diff(values, axis=0), axis=0, ddof=1) / np.sqrt(2.0)
+    return result
 
 
 def _affine_residual_std(reference: FloatArray, measured: FloatArray) -> FloatArray:
@@ -164,6 +188,15 @@ def reduce_window(
         position = trajectory(time_base.offset_s, time_base.scale)
         force, rate, accel = _references(context, position, rates)
         rate_std = _affine_residual_std(rate, samples.angular_rate)
+        noise = _white_noise_std(samples.angular_rate)
+        # A filtered IMU output has less first-difference noise than white noise,
+        # hence the wide factor: a wrong trajectory leaves residuals 20x and more.
+        if np.any(rate_std > MISFIT_FACTOR * noise + 1e-12):
+            raise WindowQualityError(
+                f"measured rates do not follow the table's trajectory: residual "
+                f"{np.array2string(rate_std, precision=5)} rad/s against white noise "
+                f"{np.array2string(noise, precision=5)} rad/s"
+            )
         # Sensitivity of the window-mean reference to (offset, scale), per axis.
         sensitivity = np.stack([accel.mean(axis=0), (accel * tau[:, None]).mean(axis=0)], axis=-1)
         rate_sigma = np.sqrt(

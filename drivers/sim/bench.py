@@ -306,6 +306,7 @@ class SimTurntable:
         after = time.monotonic()
         return AxesReading(
             host_time_s=0.5 * (before + after),
+            round_trip_s=after - before,
             position_deg=(positions[0], positions[1], positions[2]),
             rate_deg_s=(rates[0], rates[1], rates[2]),
         )

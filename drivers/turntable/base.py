@@ -41,12 +41,14 @@ class AxesReading:
     """One coherent read of all axes, taken in one control frame.
 
     ``host_time_s`` is the midpoint between sending the query and receiving
-    the reply, on the host's monotonic clock.
+    the reply, on the host's monotonic clock; ``round_trip_s`` is how long
+    that took, so a reading delayed in transit can be told apart.
     """
 
     host_time_s: float
     position_deg: tuple[float, float, float]
     rate_deg_s: tuple[float, float, float]
+    round_trip_s: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,36 @@
+"""Fault settings shared by the protocol simulators; change any field at any time."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class Faults:
+    """What the simulated links and table do wrong (the servers read these live).
+
+    - ``corrupt_fraction``: probability per IMU frame of flipping one payload byte
+      (framing intact, so the frame fails its checksum/CRC); rng seeded by
+      ``(seed, slot)``.
+    - ``drop_imu_link`` / ``drop_table_link``: the servers close their clients and
+      close every new connection at once until the flag is cleared; a pty stays
+      open but reads and writes nothing.
+    - ``stall_table``: ACL connections stay open but every line is discarded.
+    - ``open_interlock``: True breaks the bench's interlock string
+      (``open_interlock_fault``); False removes the cause, and the latch clears
+      at the next ``:I:C``.
+    - ``refuse_next_command``: the next ACL line holding a set command is refused
+      with ESR bit 4; the server clears the flag when it uses it.
+    """
+
+    corrupt_fraction: float = 0.0
+    drop_imu_link: bool = False
+    drop_table_link: bool = False
+    stall_table: bool = False
+    open_interlock: bool = False
+    refuse_next_command: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.corrupt_fraction <= 1.0:
+            raise ValueError(f"corrupt_fraction must be in [0, 1], got {self.corrupt_fraction}")

@@ -1,0 +1,177 @@
+"""VectorNavImu against a scripted loopback TCP peer that checks the exact command bytes."""
+
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator, Awaitable, Callable
+from functools import reduce
+
+import numpy as np
+import pytest
+
+from drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
+from drivers.imu.vectornav import VectorNavImu
+from drivers.imu.vnbinary import encode_packets
+
+RRG_MODEL = b"$VNRRG,01*72\r\n"
+RRG_SERIAL = b"$VNRRG,03*70\r\n"
+RRG_FIRMWARE = b"$VNRRG,04*77\r\n"
+START_200HZ = b"$VNWRG,75,1,4,05,0001,0610*5E\r\n"
+STOP_200HZ = b"$VNWRG,75,0,4,05,0001,0610*5F\r\n"
+
+
+def reply(body: str) -> bytes:
+    """A device reply with its XOR checksum, computed here independently of the driver."""
+    checksum = reduce(lambda acc, char: acc ^ char, body.encode(), 0)
+    return f"${body}*{checksum:02X}\r\n".encode()
+
+
+def packets_200hz(ticks: list[int]) -> bytes:
+    """Packets at 200 Hz sample ticks: TimeStartup = tick x 5 ms; accel x = tick."""
+    n = len(ticks)
+    accel = np.zeros((n, 3))
+    accel[:, 0] = ticks
+    times = np.array(ticks, dtype=np.uint64) * 5_000_000
+    return encode_packets(times, np.full(n, 21.0), accel, np.full((n, 3), 0.01))
+
+
+class Peer:
+    """Answers each exact command line with scripted bytes and records every line received."""
+
+    def __init__(self, replies: dict[bytes, bytes]) -> None:
+        self.replies = replies
+        self.received: list[bytes] = []
+        self.connected = asyncio.Event()
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.writer = writer
+        self.connected.set()
+        while line := await reader.readline():
+            self.received.append(line)
+            if line in self.replies:
+                writer.write(self.replies[line])
+                await writer.drain()
+        writer.close()
+
+    async def hang_up(self) -> None:
+        await self.connected.wait()
+        assert self.writer is not None
+        self.writer.close()
+
+
+@contextlib.asynccontextmanager
+async def connected(
+    replies: dict[bytes, bytes], timeout_s: float = 1.0
+) -> AsyncIterator[tuple[VectorNavImu, Peer]]:
+    peer = Peer(replies)
+    server = await asyncio.start_server(peer.handle, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    imu = VectorNavImu(f"socket://127.0.0.1:{port}", timeout_s=timeout_s)
+    await imu.connect()
+    try:
+        yield imu, peer
+    finally:
+        await imu.close()
+        server.close()
+        await server.wait_closed()
+
+
+def run(scenario: Callable[[], Awaitable[None]]) -> None:
+    asyncio.run(asyncio.wait_for(scenario(), 4.0))
+
+
+def test_identify_start_stream_and_stop() -> None:
+    corrupted = bytearray(packets_200hz([1006]))
+    corrupted[10] ^= 0xFF
+    stream = (
+        packets_200hz([3, 4])  # still streaming from before: precedes the echo, dropped
+        + reply("VNWRG,75,1,4,05,0001,0610")
+        + packets_200hz([1000, 1001, 1002, 1003])
+        + b"\x00garbage\xfa"
+        + packets_200hz([1004, 1005])
+        + bytes(corrupted)
+        + packets_200hz([1007, 1008, 1009])  # 1006 rejected: lost too
+        + packets_200hz([1011, 1012])  # 1010 never sent
+    )
+    replies = {
+        RRG_MODEL: reply("VNRRG,01,VN-100T-CR"),
+        RRG_SERIAL: reply("VNRRG,03,0100012345"),
+        RRG_FIRMWARE: reply("VNRRG,04,2.1.0.0"),
+        START_200HZ: stream,
+        STOP_200HZ: reply("VNWRG,75,0,4,05,0001,0610"),
+    }
+
+    async def scenario() -> None:
+        async with connected(replies) as (imu, peer):
+            assert isinstance(imu, Imu)
+            info = await imu.identify()
+            assert (info.serial, info.model, info.firmware) == (
+                "0100012345",
+                "VN-100T-CR",
+                "2.1.0.0",
+            )
+            with pytest.raises(ImuError, match="rate 300 Hz is not 800 Hz / an integer"):
+                await imu.start(300.0)
+            await imu.start(200.0)
+            blocks: list[SampleBlock] = []
+            while sum(len(block) for block in blocks) < 11:
+                blocks.append(await imu.read_block(1.0))
+            await imu.stop()
+            assert peer.received == [RRG_MODEL, RRG_SERIAL, RRG_FIRMWARE, START_200HZ, STOP_200HZ]
+
+        counter = np.concatenate([block.counter for block in blocks])
+        expected = [*range(1000, 1006), 1007, 1008, 1009, 1011, 1012]
+        assert counter.dtype == np.int64 and counter.tolist() == expected
+        sample_time = np.concatenate([block.sample_time_s for block in blocks])
+        np.testing.assert_allclose(sample_time, np.array(expected) * 0.005)
+        force = np.concatenate([block.specific_force for block in blocks])
+        assert force[:, 0].tolist() == expected
+        assert all(block.temperature_c.tolist() == [21.0] * len(block) for block in blocks)
+        assert sum(block.lost_samples for block in blocks) == 2
+        assert sum(block.rejected_frames for block in blocks) == 1
+        assert all(np.all(np.diff(block.host_time_s) >= 0) for block in blocks)
+
+    run(scenario)
+
+
+def test_vnerr_reply_names_command_and_code() -> None:
+    async def scenario() -> None:
+        async with connected({RRG_MODEL: reply("VNERR,04")}) as (imu, _):
+            with pytest.raises(ImuError, match=r"rejected \$VNRRG,01: error 04"):
+                await imu.identify()
+
+    run(scenario)
+
+
+def test_silent_device_times_out_naming_what_was_awaited() -> None:
+    async def scenario() -> None:
+        replies = {START_200HZ: reply("VNWRG,75,1,4,05,0001,0610")}
+        async with connected(replies, timeout_s=0.2) as (imu, _):
+            with pytest.raises(ImuTimeout, match=r"reply to \$VNRRG,01 within 0\.2 s"):
+                await imu.identify()
+            await imu.start(200.0)
+            with pytest.raises(ImuTimeout, match=r"binary packet within 0\.1 s"):
+                await imu.read_block(0.1)
+
+    run(scenario)
+
+
+def test_peer_closed_is_an_imu_error() -> None:
+    async def scenario() -> None:
+        replies = {START_200HZ: reply("VNWRG,75,1,4,05,0001,0610")}
+        async with connected(replies) as (imu, peer):
+            await imu.start(200.0)
+            await peer.hang_up()
+            with pytest.raises(ImuError, match="link lost") as caught:
+                await imu.read_block(1.0)
+            assert not isinstance(caught.value, ImuTimeout)
+
+    run(scenario)
+
+
+def test_unreachable_device_is_an_imu_error() -> None:
+    async def scenario() -> None:
+        with pytest.raises(ImuError, match=r"cannot open socket://127\.0\.0\.1:1"):
+            await VectorNavImu("socket://127.0.0.1:1").connect()
+
+    run(scenario)

@@ -12,16 +12,16 @@ import asyncio
 import json
 import signal
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
 from drivers.sim import SimBench
 from drivers.sim.faults import Faults
-from drivers.sim.servers import ImuFormat, SimServers
+from drivers.sim.servers import ImuFormat, ServerUrls, SimServers
 from service.simulated import build_bench
-from service.station import StationConfig, StationConfigError
+from service.station import StationConfig, StationConfigError, parse_station
 
 
 def sim_serials(station: StationConfig) -> dict[int, str]:
@@ -54,6 +54,29 @@ def _plan(station: StationConfig) -> tuple[str, dict[str, int], dict[int, ImuFor
             raise StationConfigError(f"slot {slot.id}: the simulator serves one host, {host}")
         formats[slot.id] = "vectornav" if slot.format == "vectornav" else "xsens"
     return host, ports, formats
+
+
+def wire_station(
+    speed: float, formats: Mapping[int, ImuFormat], urls: ServerUrls | None = None
+) -> StationConfig:
+    """A station of the simulated bench reached through its protocol servers.
+
+    Before the servers start (``urls`` None) every URL is a placeholder.
+    """
+    placeholder = "socket://127.0.0.1:0"
+    return parse_station(
+        {
+            "name": "sim-wire",
+            "site": {"latitude_deg": 44.82, "height_m": 117.0},
+            "turntable": {"driver": "acl", "url": urls["turntable"] if urls else placeholder},
+            "sim": {"speed": speed},
+            "slot": [
+                {"id": slot, "format": fmt, "url": urls["imu"][slot] if urls else placeholder}
+                for slot, fmt in formats.items()
+            ],
+        },
+        "simulated station",
+    )
 
 
 def truth_json(bench: SimBench) -> dict[str, Any]:

@@ -1,0 +1,100 @@
+"""Faults on real byte streams: corrupted IMU frames, a dropped turntable link."""
+
+import asyncio
+from collections.abc import Callable
+
+import numpy as np
+
+from drivers.sim import SimBench
+from drivers.sim.faults import Faults
+from drivers.sim.servers import ImuFormat, ServerUrls, SimServers
+from service.connections import build_drivers
+from service.profiles import load_profile
+from service.runner import RunError, RunResult, SlotRequest, execute_run
+from service.sequencer import Progress
+from service.simulate import wire_station
+from service.simulated import bench_truths, build_bench
+from service.station import StationConfig
+from service.store import Store
+
+SERIALS = {1: "0388A1F2", 2: "0100012345"}
+FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
+SPEED = 100.0  # simulator and drivers share one process and its core here
+
+
+def station(speed: float, urls: ServerUrls | None = None) -> StationConfig:
+    """The wire station with short table timeouts, so that faults show quickly."""
+    config = wire_station(speed, FORMATS, urls)
+    table = config.turntable.model_copy(update={"timeout_s": 0.5, "safe_stop_retry_s": 5.0})
+    return config.model_copy(update={"turntable": table})
+
+
+def run_over_wire(
+    store: Store,
+    faults: Faults,
+    react: Callable[[SimBench, Faults, Progress], None] | None = None,
+) -> tuple[SimBench, RunResult | RunError]:
+    """accel-24 + gyro-quick on two slots through the protocol servers, in one process."""
+    bench = build_bench(station(SPEED), SERIALS)
+
+    async def go() -> RunResult | RunError:
+        servers = SimServers(bench, faults, formats=FORMATS)
+        urls = await servers.start()
+        config = station(SPEED, urls)
+        drivers = build_drivers(config, SERIALS)
+        try:
+            return await execute_run(
+                config,
+                store,
+                drivers.turntable,
+                drivers.imus,
+                [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()],
+                [load_profile("accel-24"), load_profile("gyro-quick")],
+                on_progress=None if react is None else lambda p: react(bench, faults, p),
+            )
+        except RunError as error:
+            return error
+        finally:
+            await servers.stop()
+
+    return bench, asyncio.run(go())
+
+
+def test_one_percent_corrupted_frames_are_counted_and_the_result_holds(store: Store) -> None:
+    bench, result = run_over_wire(store, Faults(corrupt_fraction=0.01, seed=5))
+    assert isinstance(result, RunResult)
+    windows = store.windows(result.run_id)
+    rejected = {slot: sum(w.rejected_frames for w in windows if w.slot == slot) for slot in SERIALS}
+    samples = {slot: sum(w.sample_count for w in windows if w.slot == slot) for slot in SERIALS}
+    for slot in SERIALS:  # about 1 % of the frames inside the windows, both formats
+        assert 0.5 * 0.01 * samples[slot] < rejected[slot] < 2.0 * 0.01 * samples[slot]
+    truths = bench_truths(bench, store, result.run_id)
+    errors = [
+        (value.estimate - truths[slot][name]) / value.sigma
+        for slot, record in result.calibrations.items()
+        for name, value in record.params.items()
+    ]
+    assert np.max(np.abs(errors)) < 4.0
+
+
+def test_dropped_table_link_stops_the_run_and_the_table_is_stopped_on_return(
+    store: Store,
+) -> None:
+    dropped: list[float] = []
+
+    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
+        if progress.step == 5 and progress.phase == "recording" and not dropped:
+            dropped.append(bench.now())
+            faults.drop_table_link = True
+            loop = asyncio.get_running_loop()
+            loop.call_later(2.0, setattr, faults, "drop_table_link", False)
+
+    bench, result = run_over_wire(store, Faults(), react)
+    assert isinstance(result, RunError)
+    (run,) = store.runs()
+    assert run["status"] == "failed"
+    assert "link lost" in run["reason"] or "no reply" in run["reason"], run["reason"]
+    assert [w.step_index for w in store.windows(run["id"], slot=1)] == [1, 2, 3, 4]
+    # :M:O ALL then :I:O on the returned link: every axis to rest, interlock open.
+    after = [(c.name, c.args) for c in bench.commands if c.sim_time_s > dropped[0]]
+    assert after[-2:] == [("run_at", (0.0, 0.0, 0.0)), ("open_interlock", ())], after

@@ -22,6 +22,7 @@ test: $(BIN)/turncal
 
 bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_demo.py
+	$(BIN)/python bench/bench_mtdata2.py
 
 clean:
 	rm -rf $(VENV)

@@ -1,29 +1,37 @@
 """``turncal demo``: calibrate two simulated units end to end, through the wire protocols.
 
-The simulated bench is served by its protocol servers on loopback TCP (ACL
-turntable, an Xsens unit in slot 1, a VectorNav unit in slot 2) and the run
-uses the production drivers, exactly as against hardware.
+``turncal sim`` runs as its own process and serves the simulated bench on
+loopback TCP (ACL turntable, an Xsens unit in slot 1, a VectorNav unit in
+slot 2); the run uses the production drivers, exactly as against hardware,
+and compares the result with the truth the simulator writes when it stops.
 """
 
 from __future__ import annotations
 
+import json
 import secrets
+import select
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
-from drivers.sim.servers import ImuFormat, SimServers
-from service.connections import build_drivers
+from drivers.sim.servers import ImuFormat
+from service.connections import apply_overrides, build_drivers
 from service.profiles import load_profile
-from service.runner import RunResult, SlotRequest, execute_run
+from service.runner import RunError, RunResult, SlotRequest, execute_run
 from service.sequencer import Progress
-from service.simulate import wire_station
-from service.simulated import bench_truths, build_bench
+from service.simulated import file_truths
+from service.station import load_station
 from service.store import Store
 
 DEMO_PROFILES = ("paper-accel-72", "paper-gyro-21")
 DEMO_FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
+STARTUP_TIMEOUT_S = 30.0
 
 
 def demo_requests(slots: int = 2) -> list[SlotRequest]:
@@ -33,6 +41,67 @@ def demo_requests(slots: int = 2) -> list[SlotRequest]:
         SlotRequest(slot, f"{secrets.randbits(32):08X}", lot, "SIM-IMU")
         for slot in range(1, slots + 1)
     ]
+
+
+DEMO_STATION = """\
+name = "sim-demo"
+[site]
+latitude_deg = 44.82
+height_m = 117.0
+[turntable]
+driver = "acl"
+url = "socket://127.0.0.1:0"
+[sim]
+speed = {speed!r}
+"""
+
+DEMO_SLOT = """\
+[[slot]]
+id = {slot}
+format = "{format}"
+url = "socket://127.0.0.1:0"
+sim_serial = "{serial}"
+"""
+
+
+def demo_station(speed: float, requests: list[SlotRequest]) -> str:
+    """The simulated station as TOML: free loopback ports, the demo's serials on the units."""
+    slots = (
+        DEMO_SLOT.format(slot=r.slot, format=DEMO_FORMATS[r.slot], serial=r.serial)
+        for r in requests
+    )
+    return DEMO_STATION.format(speed=float(speed)) + "".join(slots)
+
+
+class SimulatorProcess:
+    """``turncal sim`` as a child process; ``where`` is what it printed first."""
+
+    def __init__(self, station_file: Path, truth_file: Path) -> None:
+        command = [sys.executable, "-m", "service.cli", "sim", "--config", str(station_file)]
+        self.truth_file = truth_file
+        self.process = subprocess.Popen(
+            [*command, "--truth", str(truth_file)], stdout=subprocess.PIPE, text=True
+        )
+        assert self.process.stdout is not None
+        ready, _, _ = select.select([self.process.stdout], [], [], STARTUP_TIMEOUT_S)
+        line = self.process.stdout.readline() if ready else ""
+        if not line:
+            self.process.kill()
+            raise RunError(
+                f"the simulator did not say where it listens within {STARTUP_TIMEOUT_S} s"
+            )
+        self.where: dict[str, Any] = json.loads(line)
+
+    def stop(self, timeout_s: float = 30.0) -> dict[str, Any]:
+        """Stop it (SIGTERM) and read the truth it wrote."""
+        self.process.terminate()
+        try:
+            self.process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            raise RunError("the simulator did not stop within its timeout") from None
+        record: dict[str, Any] = json.loads(self.truth_file.read_text(encoding="utf-8"))
+        return record
 
 
 async def run_demo(
@@ -45,23 +114,28 @@ async def run_demo(
     """Run the paper's plans for two slots on the simulated bench; returns result and truths."""
     requests = demo_requests(len(DEMO_FORMATS))
     serials = {r.slot: r.serial for r in requests}
-    bench = build_bench(wire_station(speed, DEMO_FORMATS), serials)
-    servers = SimServers(bench, formats=DEMO_FORMATS)
-    started = time.monotonic()
-    station = wire_station(speed, DEMO_FORMATS, await servers.start())
-    drivers = build_drivers(station, serials)
-    try:
-        result = await execute_run(
-            station,
-            store,
-            drivers.turntable,
-            drivers.imus,
-            requests,
-            [load_profile(name) for name in profiles],
-            raw_dir=raw_dir,
-            on_progress=on_progress,
-        )
-    finally:
-        await servers.stop()
-    result.wall_s = time.monotonic() - started
-    return result, bench_truths(bench, store, result.run_id)
+    with tempfile.TemporaryDirectory(prefix="turncal-demo-") as folder:
+        station_file = Path(folder) / "station.toml"
+        station_file.write_text(demo_station(speed, requests), encoding="utf-8")
+        station = load_station(station_file)
+        simulator = SimulatorProcess(station_file, Path(folder) / "truth.json")
+        try:
+            where = simulator.where
+            imus = [f"{slot}={target}" for slot, target in where["imu"].items()]
+            station = apply_overrides(station, where["turntable"], imus)
+            drivers = build_drivers(station, serials)
+            started = time.monotonic()
+            result = await execute_run(
+                station,
+                store,
+                drivers.turntable,
+                drivers.imus,
+                requests,
+                [load_profile(name) for name in profiles],
+                raw_dir=raw_dir,
+                on_progress=on_progress,
+            )
+            result.wall_s = time.monotonic() - started
+        finally:
+            truth = simulator.stop()
+    return result, file_truths(truth, store, result.run_id)

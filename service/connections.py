@@ -10,14 +10,13 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from drivers.imu import Imu
 from drivers.imu.vectornav import VectorNavImu
 from drivers.imu.xsens import XsensImu
-from drivers.turntable.acl import AclTurntable
-
-from drivers.imu import Imu
 from drivers.link import SerialSettings
 from drivers.sim import SimBench
 from drivers.turntable import Turntable
+from drivers.turntable.acl import AclTurntable
 from service.simulated import build_bench
 from service.station import SerialLine, StationConfig, parse_station
 

@@ -7,10 +7,11 @@ nothing of where they come from (simulator, serial port, TCP).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
 import io
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -204,6 +205,8 @@ async def execute_run(
             reason += f"; {sequencer.safe_stop_failure}"
         store.set_run_status(run_id, "failed", reason)
         raise RunError(f"run {run_id} failed: {reason}") from error
+    finally:
+        await _close_links(table, imus.values(), station.turntable.timeout_s)
     if station.store.keep_raw and raw_dir is not None:
         raw_path = raw_dir / f"run-{run_id}.npz"
         store.set_run_raw(run_id, str(raw_path), _write_raw(raw_path, sequencer))
@@ -217,6 +220,14 @@ async def execute_run(
     result.dwell_s = sequencer.stats.dwell_s
     result.samples = sequencer.stats.samples
     return result
+
+
+async def _close_links(table: Turntable, imus: Iterable[Imu], timeout_s: float) -> None:
+    """Close every link after a run, whatever happened; a device that hangs is left behind."""
+    links: list[Imu | Turntable] = [*imus, table]
+    for link in links:
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(link.close(), timeout_s)
 
 
 def solve_run(store: Store, run_id: int) -> dict[int, CalibrationRecord]:

@@ -19,7 +19,7 @@ from service.store import Store
 
 SERIALS = {1: "0388A1F2", 2: "0100012345"}
 FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
-SPEED = 100.0  # simulator and drivers share one process and its core here
+SPEED = 50.0  # simulator and drivers share one process and its core here
 
 
 def station(speed: float, urls: ServerUrls | None = None) -> StationConfig:
@@ -74,7 +74,11 @@ def test_one_percent_corrupted_frames_are_counted_and_the_result_holds(store: St
         for slot, record in result.calibrations.items()
         for name, value in record.params.items()
     ]
-    assert np.max(np.abs(errors)) < 4.0
+    names = [
+        f"{slot}:{name}" for slot, record in result.calibrations.items() for name in record.params
+    ]
+    worst = int(np.argmax(np.abs(errors)))
+    assert abs(errors[worst]) < 4.0, (names[worst], errors[worst])
 
 
 def test_dropped_table_link_stops_the_run_and_the_table_is_stopped_on_return(

@@ -7,7 +7,7 @@ m/s^2, angular rate rad/s. Angles are degrees, rates deg/s (table level).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 WindowKind = Literal["static", "rate"]
 
@@ -69,6 +69,9 @@ class CalibrationRecord:
     ``bias_drift`` holds the estimated linear bias drift per axis
     (``{triad}.drift.{axis}``, m/s^2/s or rad/s/s) when the solver modelled it;
     the biases in ``params`` then refer to the mean time of the triad's windows.
+    ``passed`` and ``failures`` are the verdict against the limits of ``part``
+    (version ``limits_version``), fixed when the version is created; None when
+    the part has no limits on file.
     """
 
     serial: str
@@ -83,3 +86,7 @@ class CalibrationRecord:
     bias_drift: dict[str, ParameterEstimate] = field(default_factory=dict)
     created_at: str = ""
     id: int | None = None
+    part: str = ""
+    limits_version: int | None = None
+    passed: bool | None = None
+    failures: list[dict[str, Any]] = field(default_factory=list)

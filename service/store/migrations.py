@@ -167,7 +167,109 @@ def _v2_window_time_and_bias_drift(conn: Connection) -> None:
     conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN bias_drift {json}")
 
 
-MIGRATIONS: Final[tuple[Migration, ...]] = (_v1_initial, _v2_window_time_and_bias_drift)
+def _v3_station_service(conn: Connection) -> None:
+    """The station service: API keys, an audit log, a run journal, idempotent starts,
+    per-slot status, calibration verdicts and reviews.
+
+    The audit log, the journal and the reviews are append-only (SQLite triggers,
+    as for windows and calibrations).
+    """
+    md = MetaData()
+    # The existing tables that the new ones refer to, as far as the foreign keys need them.
+    Table("runs", md, Column("id", Integer, primary_key=True))
+    Table("calibrations", md, Column("id", Integer, primary_key=True))
+    new_tables = (
+        "api_keys",
+        "audit_log",
+        "run_events",
+        "idempotency_keys",
+        "calibration_reviews",
+    )
+    Table(
+        "api_keys",
+        md,
+        Column("id", Integer, primary_key=True, autoincrement=True),
+        Column("name", String, nullable=False),
+        Column("role", String, nullable=False),
+        Column("prefix", String, nullable=False, unique=True),
+        Column("key_hash", String, nullable=False),
+        Column("created_at", String, nullable=False),
+        Column("revoked_at", String),
+        sqlite_autoincrement=True,
+    )
+    Table(
+        "audit_log",
+        md,
+        Column("id", Integer, primary_key=True, autoincrement=True),
+        Column("at", String, nullable=False),
+        Column("actor", String, nullable=False),
+        Column("key_id", Integer),
+        Column("role", String),
+        Column("method", String, nullable=False),
+        Column("path", String, nullable=False),
+        Column("status", Integer, nullable=False),
+        Column("detail", JSON),
+        sqlite_autoincrement=True,
+    )
+    Table(
+        "run_events",
+        md,
+        Column("id", Integer, primary_key=True, autoincrement=True),
+        Column("run_id", Integer, ForeignKey("runs.id"), nullable=False),
+        Column("at", String, nullable=False),
+        Column("kind", String, nullable=False),
+        Column("data", JSON, nullable=False),
+        Index("ix_run_events_run", "run_id"),
+        sqlite_autoincrement=True,
+    )
+    Table(
+        "idempotency_keys",
+        md,
+        Column("key", String, primary_key=True),
+        Column("request_hash", String, nullable=False),
+        Column("run_id", Integer, ForeignKey("runs.id"), nullable=False),
+        Column("created_at", String, nullable=False),
+    )
+    Table(
+        "calibration_reviews",
+        md,
+        Column("id", Integer, primary_key=True, autoincrement=True),
+        Column("calibration_id", Integer, ForeignKey("calibrations.id"), nullable=False),
+        Column("action", String, nullable=False),
+        Column("actor", String, nullable=False),
+        Column("reason", String),
+        Column("at", String, nullable=False),
+        sqlite_autoincrement=True,
+    )
+    md.create_all(conn, tables=[md.tables[name] for name in new_tables])
+    json, string, integer = (
+        kind().compile(dialect=conn.dialect) for kind in (JSON, String, Integer)
+    )
+    conn.exec_driver_sql(
+        f"ALTER TABLE run_slots ADD COLUMN status {string} NOT NULL DEFAULT 'pending'"
+    )
+    conn.exec_driver_sql(f"ALTER TABLE run_slots ADD COLUMN reason {string}")
+    conn.exec_driver_sql(f"ALTER TABLE runs ADD COLUMN request {json}")
+    conn.exec_driver_sql(f"ALTER TABLE runs ADD COLUMN created_by {string}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN part {string}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN limits_version {integer}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN passed {integer}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN failures {json}")
+    if conn.dialect.name == "sqlite":
+        for table in ("audit_log", "run_events", "calibration_reviews"):
+            for action in ("UPDATE", "DELETE"):
+                conn.exec_driver_sql(
+                    f"CREATE TRIGGER {table}_append_only_{action.lower()} "
+                    f"BEFORE {action} ON {table} "
+                    f"BEGIN SELECT RAISE(ABORT, '{table} is append-only'); END"
+                )
+
+
+MIGRATIONS: Final[tuple[Migration, ...]] = (
+    _v1_initial,
+    _v2_window_time_and_bias_drift,
+    _v3_station_service,
+)
 SCHEMA_VERSION: Final = len(MIGRATIONS)
 
 

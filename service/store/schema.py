@@ -63,6 +63,8 @@ runs = Table(
     Column("reason", String),
     Column("raw_path", String),
     Column("raw_sha256", String),
+    Column("request", JSON),
+    Column("created_by", String),
     Index("ix_runs_station_status", "station", "status"),
     sqlite_autoincrement=True,
 )
@@ -75,6 +77,8 @@ run_slots = Table(
     Column("serial", String, ForeignKey("units.serial"), nullable=False),
     Column("lot", String, nullable=False),
     Column("part", String, nullable=False),
+    Column("status", String, nullable=False, server_default="pending"),
+    Column("reason", String),
     UniqueConstraint("run_id", "serial"),
 )
 
@@ -127,6 +131,10 @@ calibrations = Table(
     Column("window_ids", JSON, nullable=False),
     Column("created_at", String, nullable=False),
     Column("bias_drift", JSON),
+    Column("part", String),
+    Column("limits_version", Integer),
+    Column("passed", Integer),
+    Column("failures", JSON),
     UniqueConstraint("serial", "version"),
     sqlite_autoincrement=True,
 )
@@ -136,6 +144,67 @@ active_calibrations = Table(
     metadata,
     Column("serial", String, ForeignKey("units.serial"), primary_key=True),
     Column("calibration_id", Integer, ForeignKey("calibrations.id"), nullable=False),
+)
+
+api_keys = Table(
+    "api_keys",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("name", String, nullable=False),
+    Column("role", String, nullable=False),
+    Column("prefix", String, nullable=False, unique=True),
+    Column("key_hash", String, nullable=False),
+    Column("created_at", String, nullable=False),
+    Column("revoked_at", String),
+    sqlite_autoincrement=True,
+)
+
+audit_log = Table(
+    "audit_log",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("at", String, nullable=False),
+    Column("actor", String, nullable=False),
+    Column("key_id", Integer),
+    Column("role", String),
+    Column("method", String, nullable=False),
+    Column("path", String, nullable=False),
+    Column("status", Integer, nullable=False),
+    Column("detail", JSON),
+    sqlite_autoincrement=True,
+)
+
+run_events = Table(
+    "run_events",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("run_id", Integer, ForeignKey("runs.id"), nullable=False),
+    Column("at", String, nullable=False),
+    Column("kind", String, nullable=False),
+    Column("data", JSON, nullable=False),
+    Index("ix_run_events_run", "run_id"),
+    sqlite_autoincrement=True,
+)
+
+idempotency_keys = Table(
+    "idempotency_keys",
+    metadata,
+    Column("key", String, primary_key=True),
+    Column("request_hash", String, nullable=False),
+    Column("run_id", Integer, ForeignKey("runs.id"), nullable=False),
+    Column("created_at", String, nullable=False),
+)
+
+calibration_reviews = Table(
+    "calibration_reviews",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("calibration_id", Integer, ForeignKey("calibrations.id"), nullable=False),
+    Column("action", String, nullable=False),
+    Column("actor", String, nullable=False),
+    Column("reason", String),
+    Column("at", String, nullable=False),
+    sqlite_autoincrement=True,
 )
 
 

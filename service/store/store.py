@@ -7,26 +7,35 @@ or not at all, and every failure surfaces as a one-line StoreError.
 
 from __future__ import annotations
 
-import math
-import operator
-import re
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from sqlalchemy import JSON, Engine, Float, Integer, func, insert, select, update
-from sqlalchemy.engine import URL, Connection, RowMapping, make_url
-from sqlalchemy.exc import DBAPIError, SQLAlchemyError
+from sqlalchemy import Engine, func, insert, select, update
+from sqlalchemy.engine import URL, Connection, make_url
+from sqlalchemy.exc import SQLAlchemyError
 
-from service.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from service.records import CalibrationRecord, WindowRecord
+from service.store.access import AccessTables
+from service.store.base import PASSWORD_IN_URL, StoreError, reason
+from service.store.journal import JournalTables
 from service.store.migrations import SchemaVersionError, schema_version, upgrade
+from service.store.reviews import ReviewTables
+from service.store.rows import (
+    activate,
+    calibration_from_row,
+    calibration_row,
+    require_unit,
+    window_from_row,
+    window_row,
+)
 from service.store.schema import (
     active_calibrations,
     begin_write,
     calibrations,
     create_store_engine,
+    idempotency_keys,
     run_slots,
     runs,
     units,
@@ -48,25 +57,18 @@ RUN_STATUSES = (
 ACTIVE_STATUSES = ("queued", "running", "pausing", "paused", "aborting")
 TERMINAL_STATUSES = ("aborted", "completed", "failed", "interrupted")
 
-_PASSWORD = re.compile(r"(://[^/@:]*:)[^/@]*@")  # the password in a URL, hidden in messages
-_WINDOW_VECTORS = tuple(c.name for c in windows.columns if isinstance(c.type, JSON))
+
+SLOT_STATUSES = ("pending", "running", "completed", "failed")
 
 
-class StoreError(Exception):
-    """A store operation failed; the message is one line and says what failed."""
-
-
-class Store:
+class Store(AccessTables, JournalTables, ReviewTables):
     """Access to one database; open it with ``Store.open``."""
-
-    def __init__(self, engine: Engine) -> None:
-        self._engine = engine
 
     @classmethod
     def open(cls, target: str | Path) -> Store:
         """Open a store at a file path or a SQLAlchemy URL, creating or upgrading it."""
         text = str(target)
-        shown = _PASSWORD.sub(r"\1***@", text)
+        shown = PASSWORD_IN_URL.sub(r"\1***@", text)
         engine: Engine | None = None
         try:
             if "://" in text:
@@ -83,7 +85,7 @@ class Store:
         except (ImportError, OSError, SQLAlchemyError, SchemaVersionError) as exc:
             if engine is not None:
                 engine.dispose()
-            raise StoreError(f"cannot open store at {shown}: {_reason(exc)}") from exc
+            raise StoreError(f"cannot open store at {shown}: {reason(exc)}") from exc
         return cls(engine)
 
     def close(self) -> None:
@@ -137,8 +139,16 @@ class Store:
         profile_hash: str,
         config: dict[str, Any],
         slots: list[tuple[int, str, str, str]],
+        request: dict[str, Any] | None = None,
+        created_by: str | None = None,
+        idempotency: tuple[str, str] | None = None,
     ) -> int:
-        """Queue a run; ``slots`` are (slot, serial, lot, part) of registered units."""
+        """Queue a run; ``slots`` are (slot, serial, lot, part) of registered units.
+
+        ``request`` is what was asked for (kept to resume the run), and
+        ``idempotency`` an (Idempotency-Key, request hash) pair recorded with it
+        in the same transaction.
+        """
         if not slots:
             raise StoreError("cannot create run: no slots")
         for position, name in ((0, "slot"), (1, "serial")):
@@ -158,8 +168,17 @@ class Store:
                 profile_hash=profile_hash,
                 config=config,
                 created_at=utc_now(),
+                request=request,
+                created_by=created_by,
             )
             run_id: int = conn.execute(new_run.returning(runs.c.id)).scalar_one()
+            if idempotency is not None:
+                key, request_hash = idempotency
+                conn.execute(
+                    insert(idempotency_keys).values(
+                        key=key, request_hash=request_hash, run_id=run_id, created_at=utc_now()
+                    )
+                )
             conn.execute(
                 insert(run_slots),
                 [
@@ -187,6 +206,21 @@ class Store:
             values["started_at"] = func.coalesce(runs.c.started_at, now)
         self._update_run(run_id, values, f"set status of run {run_id}")
 
+    def set_slot_status(
+        self, run_id: int, slot: int, status: str, reason: str | None = None
+    ) -> None:
+        """Move one slot of a run to ``status`` (pending, running, completed, failed)."""
+        if status not in SLOT_STATUSES:
+            raise StoreError(f"unknown slot status {status!r}")
+        with self._write(f"set status of run {run_id} slot {slot}") as conn:
+            changed = conn.execute(
+                update(run_slots)
+                .where(run_slots.c.run_id == run_id, run_slots.c.slot == slot)
+                .values(status=status, reason=reason)
+            )
+            if changed.rowcount == 0:
+                raise StoreError(f"run {run_id} has no slot {slot}")
+
     def set_run_raw(self, run_id: int, raw_path: str, raw_sha256: str) -> None:
         """Record where the run's raw data file is and its SHA-256."""
         values = {"raw_path": raw_path, "raw_sha256": raw_sha256}
@@ -199,13 +233,29 @@ class Store:
             raise StoreError(f"unknown run {run_id}")
         return found[0]
 
-    def runs(self, station: str | None = None, status: str | None = None) -> list[dict[str, Any]]:
-        """Runs, optionally of one station and/or status, ordered by id."""
+    def runs(
+        self,
+        station: str | None = None,
+        status: str | None = None,
+        lot: str | None = None,
+        limit: int | None = None,
+    ) -> list[dict[str, Any]]:
+        """Runs, optionally of one station, status and/or lot, ordered by id.
+
+        ``limit`` keeps the newest ``limit`` of them.
+        """
         conditions = []
         if station is not None:
             conditions.append(runs.c.station == station)
         if status is not None:
             conditions.append(runs.c.status == status)
+        if lot is not None:
+            conditions.append(
+                runs.c.id.in_(select(run_slots.c.run_id).where(run_slots.c.lot == lot))
+            )
+        if limit is not None:
+            newest = select(runs.c.id).where(*conditions).order_by(runs.c.id.desc()).limit(limit)
+            conditions.append(runs.c.id.in_(newest))
         return self._runs(*conditions)
 
     def running_run(self, station: str) -> dict[str, Any] | None:
@@ -217,28 +267,13 @@ class Store:
 
     def add_window(self, record: WindowRecord) -> int:
         """Commit one window (its ``id`` is ignored) and return its new id."""
-        what = f"window {record.sequence} of run {record.run_id} slot {record.slot}"
-        try:
-            row = _window_row(record)
-        except ValueError as exc:
-            raise StoreError(f"cannot store {what}: {exc}") from exc
+        return self.add_windows([record])[0]
+
+    def add_windows(self, records: Sequence[WindowRecord]) -> list[int]:
+        """Commit the windows of one step, all slots in one transaction; their new ids."""
+        what = ", ".join(f"window {r.sequence} of run {r.run_id} slot {r.slot}" for r in records)
         with self._write(f"store {what}") as conn:
-            slot = select(run_slots.c.slot).where(
-                run_slots.c.run_id == record.run_id, run_slots.c.slot == record.slot
-            )
-            if conn.execute(slot).first() is None:
-                raise StoreError(f"cannot store {what}: run {record.run_id} has no such slot")
-            duplicate = select(windows.c.id).where(
-                windows.c.run_id == record.run_id,
-                windows.c.slot == record.slot,
-                windows.c.sequence == record.sequence,
-            )
-            if conn.execute(duplicate).first() is not None:
-                raise StoreError(f"{what} is already stored")
-            new_id: int = conn.execute(
-                insert(windows).values(row).returning(windows.c.id)
-            ).scalar_one()
-            return new_id
+            return [_insert_window(conn, record) for record in records]
 
     def windows(self, run_id: int, slot: int | None = None) -> list[WindowRecord]:
         """The run's windows, or one slot's, ordered by sequence (then slot)."""
@@ -248,12 +283,12 @@ class Store:
         query = query.order_by(windows.c.sequence, windows.c.slot)
         with self._read(f"read windows of run {run_id}") as conn:
             rows = conn.execute(query).mappings().all()
-        return [_window(row) for row in rows]
+        return [window_from_row(row) for row in rows]
 
     # -- calibrations --------------------------------------------------------
 
     def add_calibration(self, record: CalibrationRecord) -> CalibrationRecord:
-        """Store the next version of the unit's calibration and make it active.
+        """Store the next version of the unit's calibration; make it active unless it failed.
 
         ``record.version``, ``created_at`` and ``id`` are ignored and assigned
         here. The unit must have been in the run, and every window id must be
@@ -261,11 +296,11 @@ class Store:
         """
         serial = record.serial
         try:
-            row = _calibration_row(record)
+            row = calibration_row(record)
         except ValueError as exc:
             raise StoreError(f"cannot store calibration of unit {serial}: {exc}") from exc
         with self._write(f"store calibration of unit {serial}") as conn:
-            _require_unit(conn, serial)
+            require_unit(conn, serial)
             in_run = select(run_slots.c.slot).where(
                 run_slots.c.run_id == record.run_id, run_slots.c.serial == serial
             )
@@ -284,13 +319,14 @@ class Store:
             row["created_at"] = utc_now()
             new = insert(calibrations).values(row).returning(calibrations.c.id)
             row["id"] = conn.execute(new).scalar_one()
-            _activate(conn, serial, row["id"])
-        return _calibration(row)
+            if record.passed is not False:
+                activate(conn, serial, row["id"])
+        return calibration_from_row(row)
 
     def calibration(self, serial: str, version: int | None = None) -> CalibrationRecord:
         """One version of the unit's calibration; the active one if ``version`` is None."""
         with self._read(f"read calibration of unit {serial}") as conn:
-            _require_unit(conn, serial)
+            require_unit(conn, serial)
             if version is None:
                 query = select(calibrations).join(
                     active_calibrations,
@@ -304,7 +340,7 @@ class Store:
             row = conn.execute(query).mappings().first()
         if row is None:
             raise StoreError(missing)
-        return _calibration(row)
+        return calibration_from_row(row)
 
     def history(self, serial: str) -> list[CalibrationRecord]:
         """Every calibration version of the unit, oldest first."""
@@ -314,8 +350,8 @@ class Store:
             .order_by(calibrations.c.version)
         )
         with self._read(f"read calibrations of unit {serial}") as conn:
-            _require_unit(conn, serial)
-            return [_calibration(row) for row in conn.execute(query).mappings()]
+            require_unit(conn, serial)
+            return [calibration_from_row(row) for row in conn.execute(query).mappings()]
 
     # -- plumbing ------------------------------------------------------------
 
@@ -338,22 +374,6 @@ class Store:
             if conn.execute(update(runs).where(runs.c.id == run_id).values(values)).rowcount == 0:
                 raise StoreError(f"unknown run {run_id}")
 
-    @contextmanager
-    def _read(self, action: str) -> Iterator[Connection]:
-        try:
-            with self._engine.connect() as conn:
-                yield conn
-        except SQLAlchemyError as exc:
-            raise StoreError(f"cannot {action}: {_reason(exc)}") from exc
-
-    @contextmanager
-    def _write(self, action: str) -> Iterator[Connection]:
-        try:
-            with begin_write(self._engine) as conn:
-                yield conn
-        except SQLAlchemyError as exc:
-            raise StoreError(f"cannot {action}: {_reason(exc)}") from exc
-
 
 def _check_writable(engine: Engine) -> None:
     """Fail at open, not at the first window, if the database refuses writes."""
@@ -361,111 +381,24 @@ def _check_writable(engine: Engine) -> None:
         conn.execute(update(schema_version).values(applied_at=schema_version.c.applied_at))
 
 
-def _require_unit(conn: Connection, serial: str) -> None:
-    if conn.execute(select(units.c.serial).where(units.c.serial == serial)).first() is None:
-        raise StoreError(f"unknown unit serial {serial}")
-
-
-def _activate(conn: Connection, serial: str, calibration_id: int) -> None:
-    pointer = active_calibrations
-    moved = conn.execute(
-        update(pointer).where(pointer.c.serial == serial).values(calibration_id=calibration_id)
+def _insert_window(conn: Connection, record: WindowRecord) -> int:
+    """Insert one window after checking its slot exists and its sequence is new."""
+    what = f"window {record.sequence} of run {record.run_id} slot {record.slot}"
+    try:
+        row = window_row(record)
+    except ValueError as exc:
+        raise StoreError(f"cannot store {what}: {exc}") from exc
+    slot = select(run_slots.c.slot).where(
+        run_slots.c.run_id == record.run_id, run_slots.c.slot == record.slot
     )
-    if moved.rowcount == 0:
-        conn.execute(insert(pointer).values(serial=serial, calibration_id=calibration_id))
-
-
-def _finite(name: str, value: float) -> float:
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{name} is not finite ({number})")
-    return number
-
-
-def _finite_map(name: str, values: Mapping[str, float]) -> dict[str, float]:
-    return {key: _finite(f"{name}[{key}]", value) for key, value in values.items()}
-
-
-def _window_row(record: WindowRecord) -> dict[str, Any]:
-    """The record as a row; numbers coerced to plain int and finite float."""
-    row: dict[str, Any] = {}
-    for column in windows.columns:
-        if column.primary_key:
-            continue
-        name, value = column.name, getattr(record, column.name)
-        if name in _WINDOW_VECTORS:
-            if len(value) != 3:
-                raise ValueError(f"{name} has {len(value)} components, not 3")
-            row[name] = [_finite(name, component) for component in value]
-        elif isinstance(column.type, Integer):
-            row[name] = operator.index(value)
-        elif isinstance(column.type, Float):
-            row[name] = None if value is None and column.nullable else _finite(name, value)
-        else:
-            row[name] = value
-    return row
-
-
-def _window(row: RowMapping) -> WindowRecord:
-    values: dict[str, Any] = dict(row)
-    for name in _WINDOW_VECTORS:
-        values[name] = tuple(values[name])
-    return WindowRecord(**values)
-
-
-def _calibration_row(record: CalibrationRecord) -> dict[str, Any]:
-    return {
-        "serial": record.serial,
-        "run_id": operator.index(record.run_id),
-        "solver_version": record.solver_version,
-        "profile_hash": record.profile_hash,
-        "params": {
-            name: {
-                "estimate": _finite(f"{name}.estimate", estimate.estimate),
-                "sigma": _finite(f"{name}.sigma", estimate.sigma),
-            }
-            for name, estimate in record.params.items()
-        },
-        "residual_rms": _finite_map("residual_rms", record.residual_rms),
-        "condition": _finite_map("condition", record.condition),
-        "window_ids": [operator.index(window_id) for window_id in record.window_ids],
-        "bias_drift": {
-            name: {
-                "estimate": _finite(f"{name}.estimate", estimate.estimate),
-                "sigma": _finite(f"{name}.sigma", estimate.sigma),
-            }
-            for name, estimate in record.bias_drift.items()
-        },
-    }
-
-
-def _calibration(row: Mapping[Any, Any]) -> CalibrationRecord:
-    params = {name: ParameterEstimate(**value) for name, value in row["params"].items()}
-    return CalibrationRecord(
-        serial=row["serial"],
-        version=row["version"],
-        run_id=row["run_id"],
-        solver_version=row["solver_version"],
-        profile_hash=row["profile_hash"],
-        params=params,
-        residual_rms=row["residual_rms"],
-        condition=row["condition"],
-        window_ids=row["window_ids"],
-        bias_drift={
-            name: ParameterEstimate(**value) for name, value in (row["bias_drift"] or {}).items()
-        },
-        created_at=row["created_at"],
-        id=row["id"],
+    if conn.execute(slot).first() is None:
+        raise StoreError(f"cannot store {what}: run {record.run_id} has no such slot")
+    duplicate = select(windows.c.id).where(
+        windows.c.run_id == record.run_id,
+        windows.c.slot == record.slot,
+        windows.c.sequence == record.sequence,
     )
-
-
-def _reason(exc: BaseException) -> str:
-    """One line explaining ``exc``, without SQLAlchemy's wrapping."""
-    if isinstance(exc, DBAPIError) and exc.orig is not None:
-        exc = exc.orig
-    if isinstance(exc, FileExistsError):
-        return f"{exc.filename} is not a directory"
-    if isinstance(exc, OSError) and exc.strerror:
-        return f"{exc.strerror}: {exc.filename}" if exc.filename else exc.strerror
-    text = str(exc.args[0]) if isinstance(exc, SQLAlchemyError) and exc.args else str(exc)
-    return " ".join(text.split()) or type(exc).__name__
+    if conn.execute(duplicate).first() is not None:
+        raise StoreError(f"{what} is already stored")
+    new_id: int = conn.execute(insert(windows).values(row).returning(windows.c.id)).scalar_one()
+    return new_id

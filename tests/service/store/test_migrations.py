@@ -111,8 +111,14 @@ def test_migrations_build_the_tables_in_schema(tmp_path: Path, engine: Engine) -
     with engine.connect() as conn:
         triggers = conn.scalars(text("SELECT name FROM sqlite_master WHERE type = 'trigger'"))
         assert sorted(triggers) == [
+            "audit_log_append_only_delete",
+            "audit_log_append_only_update",
+            "calibration_reviews_append_only_delete",
+            "calibration_reviews_append_only_update",
             "calibrations_immutable_delete",
             "calibrations_immutable_update",
+            "run_events_append_only_delete",
+            "run_events_append_only_update",
             "windows_immutable_delete",
             "windows_immutable_update",
         ]
@@ -148,8 +154,9 @@ WINDOW_VECTORS = (
 )
 
 
-def test_version_1_rows_survive_the_upgrade_to_version_2(tmp_path: Path) -> None:
-    """A database written at schema 1 upgrades in place; its windows read back without times."""
+def test_version_1_rows_survive_the_upgrades(tmp_path: Path) -> None:
+    """A database written at schema 1 upgrades in place; its windows read back without times,
+    its slots as pending and its runs without a request."""
     target = tmp_path / "old.sqlite"
     engine = schema.create_store_engine(URL.create("sqlite", database=str(target)))
     with schema.begin_write(engine) as conn:
@@ -177,7 +184,9 @@ def test_version_1_rows_survive_the_upgrade_to_version_2(tmp_path: Path) -> None
     with Store.open(target) as store:
         (window,) = store.windows(1)
         assert window.sample_time_s is None and window.sample_count == 3000
+        run = store.run(1)
+        assert run["request"] is None and run["slots"][0]["status"] == "pending"
     engine = schema.create_store_engine(URL.create("sqlite", database=str(target)))
     with engine.connect() as conn:
-        assert current_version(conn) == SCHEMA_VERSION == 2
+        assert current_version(conn) == SCHEMA_VERSION == 3
     engine.dispose()

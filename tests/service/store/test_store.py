@@ -180,8 +180,22 @@ def test_create_run_queues_it_with_slots(store: Store, run_id: int) -> None:
     assert run["config"] == {"speed": 1.0}
     assert run["started_at"] is None
     assert run["slots"] == [
-        {"slot": 1, "serial": "S1", "lot": "L1", "part": "IMU-A"},
-        {"slot": 2, "serial": "S2", "lot": "L1", "part": "IMU-A"},
+        {
+            "slot": 1,
+            "serial": "S1",
+            "lot": "L1",
+            "part": "IMU-A",
+            "status": "pending",
+            "reason": None,
+        },
+        {
+            "slot": 2,
+            "serial": "S2",
+            "lot": "L1",
+            "part": "IMU-A",
+            "status": "pending",
+            "reason": None,
+        },
     ]
 
 
@@ -363,7 +377,7 @@ def test_failure_mid_transaction_leaves_nothing(
     def fail(*_: object) -> None:
         raise RuntimeError("crash after the insert")
 
-    monkeypatch.setattr(store_module, "_activate", fail)
+    monkeypatch.setattr(store_module, "activate", fail)
     with pytest.raises(RuntimeError, match="crash after the insert"):
         store.add_calibration(calibration("S1", run_id, []))
     assert count(db_path, "calibrations") == 0

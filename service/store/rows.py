@@ -1,0 +1,125 @@
+"""Records to rows and back: plain ints, finite floats, JSON vectors."""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Mapping
+from typing import Any
+
+from sqlalchemy import JSON, Float, Integer, insert, select, update
+from sqlalchemy.engine import Connection, RowMapping
+
+from service.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from service.store.base import StoreError
+from service.store.schema import active_calibrations, units, windows
+
+WINDOW_VECTORS = tuple(c.name for c in windows.columns if isinstance(c.type, JSON))
+
+
+def finite(name: str, value: float) -> float:
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{name} is not finite ({number})")
+    return number
+
+
+def finite_map(name: str, values: Mapping[str, float]) -> dict[str, float]:
+    return {key: finite(f"{name}[{key}]", value) for key, value in values.items()}
+
+
+def window_row(record: WindowRecord) -> dict[str, Any]:
+    """The record as a row; numbers coerced to plain int and finite float."""
+    row: dict[str, Any] = {}
+    for column in windows.columns:
+        if column.primary_key:
+            continue
+        name, value = column.name, getattr(record, column.name)
+        if name in WINDOW_VECTORS:
+            if len(value) != 3:
+                raise ValueError(f"{name} has {len(value)} components, not 3")
+            row[name] = [finite(name, component) for component in value]
+        elif isinstance(column.type, Integer):
+            row[name] = operator.index(value)
+        elif isinstance(column.type, Float):
+            row[name] = None if value is None and column.nullable else finite(name, value)
+        else:
+            row[name] = value
+    return row
+
+
+def window_from_row(row: RowMapping) -> WindowRecord:
+    values: dict[str, Any] = dict(row)
+    for name in WINDOW_VECTORS:
+        values[name] = tuple(values[name])
+    return WindowRecord(**values)
+
+
+def calibration_row(record: CalibrationRecord) -> dict[str, Any]:
+    return {
+        "serial": record.serial,
+        "run_id": operator.index(record.run_id),
+        "solver_version": record.solver_version,
+        "profile_hash": record.profile_hash,
+        "params": {
+            name: {
+                "estimate": finite(f"{name}.estimate", estimate.estimate),
+                "sigma": finite(f"{name}.sigma", estimate.sigma),
+            }
+            for name, estimate in record.params.items()
+        },
+        "residual_rms": finite_map("residual_rms", record.residual_rms),
+        "condition": finite_map("condition", record.condition),
+        "window_ids": [operator.index(window_id) for window_id in record.window_ids],
+        "bias_drift": {
+            name: {
+                "estimate": finite(f"{name}.estimate", estimate.estimate),
+                "sigma": finite(f"{name}.sigma", estimate.sigma),
+            }
+            for name, estimate in record.bias_drift.items()
+        },
+        "part": record.part,
+        "limits_version": record.limits_version,
+        "passed": None if record.passed is None else int(record.passed),
+        "failures": list(record.failures),
+    }
+
+
+def calibration_from_row(row: Mapping[Any, Any]) -> CalibrationRecord:
+    params = {name: ParameterEstimate(**value) for name, value in row["params"].items()}
+    return CalibrationRecord(
+        serial=row["serial"],
+        version=row["version"],
+        run_id=row["run_id"],
+        solver_version=row["solver_version"],
+        profile_hash=row["profile_hash"],
+        params=params,
+        residual_rms=row["residual_rms"],
+        condition=row["condition"],
+        window_ids=row["window_ids"],
+        bias_drift={
+            name: ParameterEstimate(**value) for name, value in (row["bias_drift"] or {}).items()
+        },
+        created_at=row["created_at"],
+        id=row["id"],
+        part=row["part"] or "",
+        limits_version=row["limits_version"],
+        passed=None if row["passed"] is None else bool(row["passed"]),
+        failures=list(row["failures"] or []),
+    )
+
+
+def require_unit(conn: Connection, serial: str) -> None:
+    """StoreError unless the unit is registered."""
+    if conn.execute(select(units.c.serial).where(units.c.serial == serial)).first() is None:
+        raise StoreError(f"unknown unit serial {serial}")
+
+
+def activate(conn: Connection, serial: str, calibration_id: int) -> None:
+    """Point the unit's active calibration at ``calibration_id``."""
+    pointer = active_calibrations
+    moved = conn.execute(
+        update(pointer).where(pointer.c.serial == serial).values(calibration_id=calibration_id)
+    )
+    if moved.rowcount == 0:
+        conn.execute(insert(pointer).values(serial=serial, calibration_id=calibration_id))

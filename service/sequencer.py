@@ -1,7 +1,8 @@
 """The run engine: step the table through profiles and commit one window per slot and step.
 
 Every completed window is a checkpoint: it is committed to the store before
-the next step starts. Abort and every fault end in a safe stop of the table.
+the next step starts. A pause is taken at the next checkpoint, with the table
+brought to rest; abort and every fault end in a safe stop of the table.
 Settle and dwell are counted on each IMU's own sample clock.
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -19,6 +21,7 @@ from drivers.imu import Imu, ImuError, ImuTimeout
 from drivers.turntable import (
     AxesReading,
     InterlockFault,
+    TableStatus,
     Turntable,
     TurntableError,
     TurntableTimeout,
@@ -38,6 +41,33 @@ from service.windows import (
 
 class RunAborted(Exception):
     """The operator asked to abort; the table was brought to a safe stop."""
+
+
+@dataclass
+class RunControl:
+    """What the operator can ask of a running sequence, seen at every poll.
+
+    ``interrupt`` stops it like ``abort`` but leaves it resumable (the service
+    is shutting down).
+    """
+
+    abort: asyncio.Event = field(default_factory=asyncio.Event)
+    pause: asyncio.Event = field(default_factory=asyncio.Event)
+    resume: asyncio.Event = field(default_factory=asyncio.Event)
+    interrupt: asyncio.Event = field(default_factory=asyncio.Event)
+
+
+@dataclass
+class RunHooks:
+    """Callbacks a sequence reports through: progress, committed windows, table readings,
+    and the moments a pause is taken and left."""
+
+    progress: Callable[[Progress], None] | None = None
+    windows: Callable[[Sequence[WindowRecord]], None] | None = None
+    reading: Callable[[AxesReading], None] | None = None
+    status: Callable[[TableStatus], None] | None = None
+    paused: Callable[[], None] | None = None
+    resumed: Callable[[], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -96,8 +126,8 @@ class Sequencer:
         poll_interval_s: float = 0.01,
         timeouts: Timeouts | None = None,
         keep_raw: bool = True,
-        on_progress: Callable[[Progress], None] | None = None,
-        abort: asyncio.Event | None = None,
+        hooks: RunHooks | None = None,
+        control: RunControl | None = None,
     ) -> None:
         self.table = table
         self.slots = list(slots)
@@ -105,17 +135,27 @@ class Sequencer:
         self.run_id = run_id
         self.poll_interval_s = poll_interval_s
         self.timeouts = timeouts or Timeouts()
-        self.on_progress = on_progress
+        self.hooks = hooks or RunHooks()
         self.streams = {setup.slot: SlotStream(keep_all=keep_raw) for setup in self.slots}
         self.stats = RunStats()
-        self._abort = abort or asyncio.Event()
+        self.control = control or RunControl()
         self._reader_error: BaseException | None = None
         self._sequence = 0
         self.safe_stop_failure: str | None = None
 
     def request_abort(self) -> None:
         """Ask the run to stop at the next poll; the table is then safely stopped."""
-        self._abort.set()
+        self.control.abort.set()
+
+    async def _status(self) -> TableStatus:
+        status = await self.table.status()
+        if self.hooks.status is not None:
+            self.hooks.status(status)
+        return status
+
+    def _progress(self, progress: Progress) -> None:
+        if self.hooks.progress is not None:
+            self.hooks.progress(progress)
 
     async def _read_imu(self, setup: SlotSetup) -> None:
         stream = self.streams[setup.slot]
@@ -130,7 +170,7 @@ class Sequencer:
             self._reader_error = ImuError(f"slot {setup.slot} IMU: {error}")
 
     def _check(self) -> None:
-        if self._abort.is_set():
+        if self.control.abort.is_set() or self.control.interrupt.is_set():
             raise RunAborted("aborted by request")
         if self._reader_error is not None:
             raise self._reader_error
@@ -140,7 +180,7 @@ class Sequencer:
         await asyncio.sleep(self.poll_interval_s)
         while True:
             self._check()
-            status = await self.table.status()
+            status = await self._status()
             if status.interlock_fault:
                 raise InterlockFault("interlock fault while moving")
             if status.profiles_complete:
@@ -159,9 +199,12 @@ class Sequencer:
         polls = 0
         while True:
             self._check()
-            readings.append(await self.table.read_axes())
+            reading = await self.table.read_axes()
+            readings.append(reading)
+            if self.hooks.reading is not None:
+                self.hooks.reading(reading)
             polls += 1
-            if polls % 10 == 0 and (await self.table.status()).interlock_fault:
+            if polls % 10 == 0 and (await self._status()).interlock_fault:
                 raise InterlockFault("interlock fault during a window")
             for setup in self.slots:
                 if setup.slot not in targets:
@@ -174,11 +217,10 @@ class Sequencer:
             ]
             if len(targets) == len(self.slots) and min(fractions) >= 1.0:
                 break
-            if self.on_progress is not None:
-                fraction = float(np.clip(min(fractions, default=0.0), 0.0, 1.0))
-                self.on_progress(
-                    Progress(progress.profile, progress.step, progress.steps, "recording", fraction)
-                )
+            fraction = float(np.clip(min(fractions, default=0.0), 0.0, 1.0))
+            self._progress(
+                Progress(progress.profile, progress.step, progress.steps, "recording", fraction)
+            )
             if time.monotonic() > deadline:
                 missing = [s.slot for s in self.slots if s.slot not in targets] or list(targets)
                 waited = deadline - complete_host
@@ -225,10 +267,7 @@ class Sequencer:
         return record
 
     async def _step(self, step: Step, progress: Progress, motion_timeout_s: float) -> None:
-        if self.on_progress is not None:
-            self.on_progress(
-                Progress(progress.profile, progress.step, progress.steps, "moving", 0.0)
-            )
+        self._progress(Progress(progress.profile, progress.step, progress.steps, "moving", 0.0))
         if isinstance(step, StaticStep):
             await self.table.move_to(step.angles_deg)
             await self._wait_motion(motion_timeout_s)
@@ -247,20 +286,45 @@ class Sequencer:
                 if attempt == 2:
                     raise WindowQualityError(f"step {progress.step}, second try: {error}") from None
                 self.stats.retried_windows += 1
-        for record in records.values():
-            self.store.add_window(record)
+        committed = list(records.values())
+        window_ids = self.store.add_windows(committed)
+        if self.hooks.windows is not None:
+            self.hooks.windows(
+                [dataclasses.replace(r, id=i) for r, i in zip(committed, window_ids, strict=True)]
+            )
         self._sequence += 1
         self.stats.windows += 1
         self.stats.dwell_s += step.dwell_s
 
+    async def _hold(self, progress: Progress) -> None:
+        """A pause at a checkpoint: bring the table to rest and wait for resume or abort."""
+        self._progress(Progress(progress.profile, progress.step, progress.steps, "paused", 1.0))
+        await self.table.run_at((0.0, 0.0, 0.0))
+        await self._wait_motion(self.timeouts.motion_margin_s)
+        if self.hooks.paused is not None:
+            self.hooks.paused()
+        while not self.control.resume.is_set():
+            self._check()
+            await asyncio.sleep(self.poll_interval_s)
+        self.control.pause.clear()
+        self.control.resume.clear()
+        if self.hooks.resumed is not None:
+            self.hooks.resumed()
+
     async def run(
-        self, profiles: Sequence[Profile], step_timeouts: Sequence[Sequence[float]]
+        self,
+        profiles: Sequence[Profile],
+        step_timeouts: Sequence[Sequence[float]],
+        skip_steps: int = 0,
     ) -> None:
         """Run every step of every profile; ``step_timeouts`` bounds each step's motion (s).
 
-        On any failure the table is safely stopped and the exception re-raised.
+        The first ``skip_steps`` steps are taken as done (a resumed run: their
+        windows are committed). On any failure the table is safely stopped and
+        the exception re-raised.
         """
         total = sum(len(p.steps) for p in profiles)
+        self._sequence = skip_steps
         readers: list[asyncio.Task[None]] = []
         try:
             await self.table.close_interlock()
@@ -271,8 +335,12 @@ class Sequencer:
             for profile, timeouts in zip(profiles, step_timeouts, strict=True):
                 for step, timeout in zip(profile.steps, timeouts, strict=True):
                     number += 1
+                    if number <= skip_steps:
+                        continue
                     progress = Progress(profile.name, number, total, "moving", 0.0)
                     await self._step(step, progress, timeout + self.timeouts.motion_margin_s)
+                    if self.control.pause.is_set() and number < total:
+                        await self._hold(progress)
             await self.table.run_at((0.0, 0.0, 0.0))
             await self._wait_motion(self.timeouts.motion_margin_s)
         finally:

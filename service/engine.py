@@ -1,0 +1,724 @@
+"""The station service's run engine: one run at a time on the table, in a background task.
+
+It owns the drivers for the life of the process, checks them before each
+run, journals every state change and window as it happens, and publishes
+them as events. Pause is taken at the next checkpoint; abort and faults end
+in a safe stop. At start-up a run found in progress is marked interrupted;
+resuming it continues after its last committed window.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import hashlib
+import json
+import re
+import time
+from collections.abc import AsyncIterator, Sequence
+from contextlib import AbstractAsyncContextManager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from prometheus_client import CollectorRegistry, Counter, Gauge
+
+from drivers.imu import Imu, ImuError
+from drivers.turntable import Turntable
+from service.connections import StationDrivers
+from service.events import Event, EventHub
+
+__all__ = [
+    "EngineError",
+    "Event",
+    "IdempotencyConflict",
+    "InvalidState",
+    "RunEngine",
+    "StartRefused",
+    "StartRequest",
+    "TableBusy",
+    "UnknownRun",
+]
+from service.parts import PartError, load_part
+from service.profiles import Profile, ProfileError, load_profile, predict_step_durations
+from service.records import CalibrationRecord, WindowRecord
+from service.runner import (
+    RunError,
+    RunJournal,
+    SlotRequest,
+    carry_out_run,
+    plan_step_timeouts,
+    register_run,
+)
+from service.sequencer import Progress, RunControl, RunHooks
+from service.station import StationConfig
+from service.store import Store
+from service.store.schema import utc_now
+from service.store.store import ACTIVE_STATUSES
+from service.table_access import AXES, TableAccess, TableUnavailable
+
+PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+CLOSE_TIMEOUT_S = 60.0
+
+
+class EngineError(Exception):
+    """A request the engine refuses; the message is the detail for the caller."""
+
+
+class UnknownRun(EngineError):
+    def __init__(self, run_id: int) -> None:
+        super().__init__(f"unknown run {run_id}")
+        self.run_id = run_id
+
+
+class TableBusy(EngineError):
+    def __init__(self, run_id: int, status: str) -> None:
+        super().__init__(f"the table is busy: run {run_id} is {status}")
+        self.run_id = run_id
+
+
+class InvalidState(EngineError):
+    def __init__(self, run_id: int, status: str, action: str) -> None:
+        super().__init__(f"cannot {action} run {run_id}: it is {status}")
+        self.run_id = run_id
+        self.status = status
+
+
+class StartRefused(EngineError):
+    def __init__(self, field: str, value: Any, reason: str) -> None:
+        super().__init__(f"{field} = {value!r}: {reason}")
+        self.field = field
+        self.value = value
+
+
+class IdempotencyConflict(EngineError):
+    def __init__(self, key: str, run_id: int) -> None:
+        super().__init__(f"Idempotency-Key {key!r} started run {run_id} with a different request")
+        self.key = key
+        self.run_id = run_id
+
+
+@dataclass(frozen=True)
+class StartRequest:
+    """What the line asks for: units in slots, the profiles to run, lot and part number."""
+
+    slots: list[SlotRequest]
+    profiles: list[str]
+    lot: str
+    part: str
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "slots": [{"slot": s.slot, "serial": s.serial} for s in self.slots],
+            "profiles": list(self.profiles),
+            "lot": self.lot,
+            "part": self.part,
+        }
+
+
+@dataclass
+class _LiveRun:
+    """The run holding the table now."""
+
+    run_id: int
+    profiles: list[Profile]
+    control: RunControl
+    predicted_s: list[float]
+    skip_steps: int
+    started_host_s: float
+    task: asyncio.Task[None] | None = None
+    progress: Progress | None = None
+
+
+class RunEngine:
+    """Runs on one station's table, one at a time, with their live state and events."""
+
+    def __init__(
+        self,
+        station: StationConfig,
+        store: Store,
+        drivers: StationDrivers,
+        raw_dir: Path | None = None,
+        parts_dir: Path | None = None,
+        profile_dir: Path | None = None,
+    ) -> None:
+        self.station = station
+        self.store = store
+        self.drivers = drivers
+        self.raw_dir = raw_dir
+        self.parts_dir = parts_dir
+        self.profile_dir = profile_dir
+        self.events = EventHub()
+        self.registry = CollectorRegistry()
+        self._metrics = _Metrics(self.registry)
+        self.table = TableAccess(drivers.turntable, station.turntable.timeout_s, self._table_event)
+        self._live: _LiveRun | None = None
+        self._start_lock = asyncio.Lock()
+        self._imu_health: dict[int, dict[str, Any]] = {}
+
+    # -- life of the service ---------------------------------------------------
+
+    async def open(self) -> list[int]:
+        """Mark runs found in progress interrupted, bring the table to a safe stop, start
+        watching it; the interrupted run ids."""
+        interrupted = []
+        for run in self.store.runs(station=self.station.name):
+            if run["status"] in ACTIVE_STATUSES:
+                reason = f"the service restarted while the run was {run['status']}"
+                self._journal(run["id"]).state("interrupted", reason)
+                interrupted.append(run["id"])
+        async with self.table.lock:
+            with contextlib.suppress(TableUnavailable):
+                await self.table.connect()
+                await self.table.safe_stop()
+        for slot, imu in self.drivers.imus.items():
+            try:
+                async with asyncio.timeout(self.station.turntable.timeout_s * 5):
+                    await imu.connect()
+                self._imu_health[slot] = {"connected": True, "error": None}
+            except (ImuError, OSError, TimeoutError) as error:
+                self._imu_health[slot] = {"connected": False, "error": _text(error)}
+        self.table.start_monitor()
+        return interrupted
+
+    async def close(self) -> None:
+        """Stop a live run resumably (it ends interrupted), stop watching, close the links."""
+        live = self._live
+        if live is not None and live.task is not None:
+            live.control.interrupt.set()
+            with contextlib.suppress(Exception, asyncio.CancelledError):
+                async with asyncio.timeout(CLOSE_TIMEOUT_S):
+                    await live.task
+        await self.table.stop_monitor()
+        timeout_s = self.station.turntable.timeout_s
+        links: list[Imu | Turntable] = [*self.drivers.imus.values(), self.drivers.turntable]
+        for link in links:
+            with contextlib.suppress(Exception):
+                async with asyncio.timeout(timeout_s):
+                    await link.close()
+
+    def subscribe(self) -> AbstractAsyncContextManager[AsyncIterator[Event]]:
+        """``async with engine.subscribe() as events: async for event in events``."""
+        return self.events.subscribe()
+
+    # -- runs ------------------------------------------------------------------
+
+    async def start_run(
+        self, request: StartRequest, actor: str, idempotency_key: str | None = None
+    ) -> tuple[dict[str, Any], bool]:
+        """Queue a run and start it in the background; (run view, created).
+
+        A retried start with the same Idempotency-Key and body returns the
+        run it started (created False).
+        """
+        async with self._start_lock:
+            request_hash = hashlib.sha256(
+                json.dumps(request.as_json(), sort_keys=True).encode()
+            ).hexdigest()
+            if idempotency_key is not None:
+                found = self.store.idempotent_run(idempotency_key)
+                if found is not None:
+                    if found[0] != request_hash:
+                        raise IdempotencyConflict(idempotency_key, found[1])
+                    return self.describe_run(found[1]), False
+            self._refuse_if_busy()
+            profiles = self._profiles(request.profiles)
+            self._check_part(request.part)
+            requests = [
+                SlotRequest(s.slot, s.serial, request.lot, request.part) for s in request.slots
+            ]
+            self._check_slots(requests)
+            try:
+                plan_step_timeouts(self.station, requests, profiles)
+            except RunError as error:
+                raise StartRefused("profiles", request.profiles, str(error)) from None
+            run_id = register_run(
+                self.store,
+                self.station,
+                requests,
+                profiles,
+                request=request.as_json(),
+                created_by=actor,
+                idempotency=None if idempotency_key is None else (idempotency_key, request_hash),
+            )
+            self._journal(run_id).event("state", {"status": "queued", "reason": None})
+            self._metrics.runs_started.inc()
+            self._launch(run_id, profiles, skip_steps=0)
+        return self.describe_run(run_id), True
+
+    async def pause(self, run_id: int, actor: str) -> dict[str, Any]:
+        """Ask the live run to pause at its next checkpoint."""
+        live = self._live_run(run_id, "pause")
+        status = self.store.run(run_id)["status"]
+        if status != "running":
+            raise InvalidState(run_id, status, "pause")
+        live.control.pause.set()
+        self._journal(run_id).state("pausing", f"pause asked by {actor}")
+        return self.describe_run(run_id)
+
+    async def resume(self, run_id: int, actor: str) -> dict[str, Any]:
+        """Continue a paused run, or an interrupted one after its last committed window."""
+        status = self._run(run_id)["status"]
+        live = self._live
+        if status in ("paused", "pausing") and live is not None and live.run_id == run_id:
+            if status == "paused":
+                live.control.resume.set()
+            else:
+                live.control.pause.clear()
+                self._journal(run_id).state("running", f"pause cancelled by {actor}")
+            return self.describe_run(run_id)
+        if status != "interrupted":
+            raise InvalidState(run_id, status, "resume")
+        async with self._start_lock:
+            self._refuse_if_busy()
+            profiles = self._resumable_profiles(run_id)
+            skip = self._committed_steps(run_id)
+            self._journal(run_id).state("queued", f"resumed by {actor}")
+            self._launch(run_id, profiles, skip_steps=skip)
+        return self.describe_run(run_id)
+
+    async def abort(self, run_id: int, actor: str) -> dict[str, Any]:
+        """Stop the live run now: the table is brought to a safe stop, windows kept."""
+        live = self._live_run(run_id, "abort")
+        live.control.abort.set()
+        self._journal(run_id).state("aborting", f"abort asked by {actor}")
+        return self.describe_run(run_id)
+
+    def describe_run(self, run_id: int) -> dict[str, Any]:
+        """The run view: state, progress, ETA and per-slot status."""
+        run = self._run(run_id)
+        windows = self.store.windows(run_id)
+        counts: dict[int, int] = {}
+        for window in windows:
+            counts[window.slot] = counts.get(window.slot, 0) + 1
+        live = self._live if self._live and self._live.run_id == run_id else None
+        progress, eta = self._progress(run, windows, live)
+        request = run.get("request") or {}
+        slots = []
+        for slot in run["slots"]:
+            slots.append(
+                {
+                    "slot": slot["slot"],
+                    "serial": slot["serial"],
+                    "lot": slot["lot"],
+                    "part": slot["part"],
+                    "status": slot["status"],
+                    "reason": slot["reason"],
+                    "windows": counts.get(slot["slot"], 0),
+                    "calibration": self._slot_calibration(run_id, slot["serial"]),
+                }
+            )
+        return {
+            "id": run["id"],
+            "station": run["station"],
+            "status": run["status"],
+            "reason": run["reason"],
+            "created_at": run["created_at"],
+            "started_at": run["started_at"],
+            "ended_at": run["ended_at"],
+            "created_by": run.get("created_by"),
+            "lot": request.get("lot", run["slots"][0]["lot"] if run["slots"] else ""),
+            "part": request.get("part", run["slots"][0]["part"] if run["slots"] else ""),
+            "profiles": run["profiles"],
+            "progress": progress,
+            "eta_s": eta,
+            "slots": slots,
+        }
+
+    def list_runs(
+        self, status: str | None = None, lot: str | None = None, limit: int = 100
+    ) -> list[dict[str, Any]]:
+        """Run views, newest first."""
+        found = self.store.runs(station=self.station.name, status=status, lot=lot, limit=limit)
+        return [self.describe_run(run["id"]) for run in reversed(found)]
+
+    # -- the table ---------------------------------------------------------------
+
+    def table_state(self) -> dict[str, Any]:
+        """The table's last known angles, rates, interlock and mode."""
+        return self.table.state()
+
+    async def stop_table(self, actor: str) -> dict[str, Any]:
+        """Stop the table now: a live run is aborted (and stops it); otherwise a safe stop."""
+        live = self._live
+        if live is not None and live.task is not None:
+            live.control.abort.set()
+            self._journal(live.run_id).state("aborting", f"table stop by {actor}")
+            with contextlib.suppress(Exception, asyncio.CancelledError):
+                async with asyncio.timeout(self.station.turntable.safe_stop_retry_s + 30.0):
+                    await asyncio.shield(live.task)
+            return self.table.state()
+        async with self.table.lock:
+            try:
+                await self.table.safe_stop()
+            except TableUnavailable as error:
+                raise EngineError(str(error)) from None
+        return self.table.state()
+
+    async def jog(self, axis: str, delta_deg: float, actor: str) -> dict[str, Any]:
+        """Move one axis by ``delta_deg`` (deg) between runs, within its position limits."""
+        if axis not in AXES:
+            raise StartRefused("axis", axis, f"expected one of {', '.join(AXES)}")
+        self._refuse_if_busy()
+        limits = self.station.turntable.limits.axes()[AXES.index(axis)]
+        position = self.table.state()["position_deg"]
+        if position is not None and limits.position_min_deg is not None:
+            target = position[AXES.index(axis)] + delta_deg
+            low, high = limits.position_min_deg, limits.position_max_deg
+            if high is not None and not low <= target <= high:
+                raise StartRefused(
+                    "delta_deg",
+                    delta_deg,
+                    f"{axis} axis would reach {target:g} deg, outside [{low:g}, {high:g}] deg",
+                )
+        move_s = (
+            abs(delta_deg) / limits.rate_max_deg_s
+            + 2 * limits.rate_max_deg_s / limits.accel_max_deg_s2
+        )
+        async with self.table.lock:
+            try:
+                await self.table.jog(axis, delta_deg, move_s + 30.0)
+            except TableUnavailable as error:
+                raise EngineError(str(error)) from None
+        return self.table.state()
+
+    def health(self) -> dict[str, Any]:
+        """Whether the table and the IMU links answered at their last check."""
+        table = self.table.state()
+        imus = {str(slot): state for slot, state in sorted(self._imu_health.items())}
+        healthy = table["connected"] and all(state["connected"] for state in imus.values())
+        live = self._live
+        return {
+            "status": "ok" if healthy else "degraded",
+            "table": {"connected": table["connected"], "error": table["error"]},
+            "imus": imus,
+            "run_id": None if live is None else live.run_id,
+        }
+
+    # -- inside ----------------------------------------------------------------
+
+    def _launch(self, run_id: int, profiles: list[Profile], skip_steps: int) -> None:
+        limits = self.station.turntable.limits
+        predicted = [t for p in profiles for t in predict_step_durations(p, limits)]
+        live = _LiveRun(run_id, profiles, RunControl(), predicted, skip_steps, time.monotonic())
+        self._live = live
+        self._metrics.run_active.set(1)
+        live.task = asyncio.create_task(self._execute(live))
+
+    async def _execute(self, live: _LiveRun) -> None:
+        journal = self._journal(live.run_id)
+        try:
+            async with self.table.lock:
+                try:
+                    await self.table.check()
+                except TableUnavailable as error:
+                    journal.state("failed", f"health check before the run: {error}")
+                    return
+                imus = await self._checked_imus(live.run_id, journal)
+                hooks = RunHooks(
+                    progress=lambda p: self._on_progress(live, p),
+                    windows=lambda records: self._on_windows(journal, records),
+                    reading=self.table.note_reading,
+                    status=self.table.note_status,
+                    paused=lambda: journal.state("paused", "paused at a checkpoint"),
+                    resumed=lambda: journal.state("running", "resumed"),
+                )
+                with contextlib.suppress(RunError):
+                    await carry_out_run(
+                        self.station,
+                        self.store,
+                        self.drivers.turntable,
+                        imus,
+                        live.run_id,
+                        live.profiles,
+                        raw_dir=self.raw_dir,
+                        hooks=hooks,
+                        control=live.control,
+                        journal=journal,
+                        judge=self._judge,
+                        skip_steps=live.skip_steps,
+                    )
+                with contextlib.suppress(TableUnavailable):
+                    await self.table.poll()
+        except Exception as error:  # the engine must outlive any run
+            with contextlib.suppress(Exception):
+                journal.state("failed", f"engine error: {_text(error)}")
+        finally:
+            status = self.store.run(live.run_id)["status"]
+            self._metrics.runs_ended.labels(status=status).inc()
+            self._metrics.run_active.set(0)
+            for record in self._calibrations_of(live.run_id):
+                journal.event(
+                    "calibration",
+                    {"serial": record.serial, "version": record.version, "passed": record.passed},
+                )
+            if self._live is live:
+                self._live = None
+
+    async def _checked_imus(self, run_id: int, journal: RunJournal) -> dict[int, Imu]:
+        """The requested slots' IMUs that answer, reconnecting once; the others fail."""
+        imus = {}
+        timeout_s = self.station.turntable.timeout_s * 5
+        for slot in self.store.run(run_id)["slots"]:
+            if slot["status"] == "failed":
+                continue
+            imu = self.drivers.imus.get(slot["slot"])
+            if imu is None:
+                journal.slot(slot["slot"], "failed", f"slot {slot['slot']} has no IMU connection")
+                continue
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await imu.identify()
+            except (ImuError, OSError, TimeoutError):
+                try:
+                    with contextlib.suppress(Exception):
+                        await imu.close()
+                    async with asyncio.timeout(timeout_s):
+                        await imu.connect()
+                except (ImuError, OSError, TimeoutError) as error:
+                    self._imu_health[slot["slot"]] = {"connected": False, "error": _text(error)}
+                    reason = f"slot {slot['slot']}: IMU link: {_text(error)}"
+                    journal.slot(slot["slot"], "failed", reason)
+                    continue
+            self._imu_health[slot["slot"]] = {"connected": True, "error": None}
+            imus[slot["slot"]] = imu
+        return imus
+
+    def _judge(self, record: CalibrationRecord, part: str) -> CalibrationRecord:
+        limits = load_part(part, self.parts_dir)
+        verdict = limits.evaluate(record)
+        return dataclasses.replace(
+            record,
+            part=part,
+            limits_version=verdict.limits_version,
+            passed=verdict.passed,
+            failures=[failure.as_dict() for failure in verdict.failures],
+        )
+
+    def _on_progress(self, live: _LiveRun, progress: Progress) -> None:
+        live.progress = progress
+        self._publish(live.run_id, "progress", dataclasses.asdict(progress))
+
+    def _on_windows(self, journal: _EngineJournal, records: Sequence[WindowRecord]) -> None:
+        for record in records:
+            self._metrics.windows.labels(slot=str(record.slot)).inc()
+            self._metrics.rejected_frames.labels(slot=str(record.slot)).inc(record.rejected_frames)
+            journal.event(
+                "window",
+                {
+                    "window_id": record.id,
+                    "slot": record.slot,
+                    "sequence": record.sequence,
+                    "profile": record.profile,
+                    "step": record.step_index,
+                    "kind": record.kind,
+                    "sample_count": record.sample_count,
+                    "rejected_frames": record.rejected_frames,
+                    "lost_samples": record.lost_samples,
+                },
+            )
+
+    def _table_event(self, state: dict[str, Any]) -> None:
+        self.events.publish(Event(None, None, "table", utc_now(), state))
+        if state["position_deg"] is not None:
+            for axis, value in zip(AXES, state["position_deg"], strict=True):
+                self._metrics.position.labels(axis=axis).set(value)
+
+    def _publish(self, run_id: int | None, kind: str, data: dict[str, Any]) -> None:
+        self.events.publish(Event(None, run_id, kind, utc_now(), data))
+
+    def _journal(self, run_id: int) -> _EngineJournal:
+        return _EngineJournal(self.store, run_id, self.events)
+
+    def _progress(
+        self, run: dict[str, Any], windows: list[WindowRecord], live: _LiveRun | None
+    ) -> tuple[dict[str, Any], float | None]:
+        steps_done = len({w.sequence for w in windows})
+        if live is None:
+            total = self._total_steps(run) or steps_done
+            fraction = steps_done / total if total else 0.0
+            progress = {
+                "step": steps_done,
+                "steps": total,
+                "profile": None,
+                "phase": run["status"],
+                "window_fraction": 0.0,
+                "fraction": fraction,
+            }
+            return progress, None
+        predicted = live.predicted_s
+        total_s = sum(predicted) or 1.0
+        current = live.progress
+        step = current.step if current else steps_done + 1
+        within = current.window_fraction if current and current.phase != "moving" else 0.0
+        done_s = (
+            sum(predicted[: max(step - 1, 0)]) + within * predicted[min(step, len(predicted)) - 1]
+        )
+        fraction = min(done_s / total_s, 1.0)
+        start_fraction = sum(predicted[: live.skip_steps]) / total_s
+        elapsed = time.monotonic() - live.started_host_s
+        gained = fraction - start_fraction
+        eta = elapsed * (1.0 - fraction) / gained if gained > 0.01 else None
+        progress = {
+            "step": step,
+            "steps": len(predicted),
+            "profile": current.profile if current else None,
+            "phase": current.phase if current else "starting",
+            "window_fraction": within,
+            "fraction": fraction,
+        }
+        return progress, eta
+
+    def _total_steps(self, run: dict[str, Any]) -> int | None:
+        try:
+            return sum(len(p.steps) for p in self._resumable_profiles(run["id"], run))
+        except EngineError:
+            return None
+
+    def _slot_calibration(self, run_id: int, serial: str) -> dict[str, Any] | None:
+        for record in self._calibrations_of(run_id):
+            if record.serial == serial:
+                return {
+                    "version": record.version,
+                    "passed": record.passed,
+                    "failures": record.failures,
+                }
+        return None
+
+    def _calibrations_of(self, run_id: int) -> list[CalibrationRecord]:
+        found = []
+        for slot in self.store.run(run_id)["slots"]:
+            with contextlib.suppress(Exception):
+                found += [r for r in self.store.history(slot["serial"]) if r.run_id == run_id]
+        return found
+
+    def _run(self, run_id: int) -> dict[str, Any]:
+        try:
+            run = self.store.run(run_id)
+        except Exception:
+            raise UnknownRun(run_id) from None
+        if run["station"] != self.station.name:
+            raise UnknownRun(run_id)
+        return run
+
+    def _live_run(self, run_id: int, action: str) -> _LiveRun:
+        run = self._run(run_id)
+        if self._live is None or self._live.run_id != run_id:
+            raise InvalidState(run_id, run["status"], action)
+        return self._live
+
+    def _refuse_if_busy(self) -> None:
+        if self._live is not None:
+            raise TableBusy(self._live.run_id, self.store.run(self._live.run_id)["status"])
+        busy = self.store.running_run(self.station.name)
+        if busy is not None:
+            raise TableBusy(busy["id"], busy["status"])
+
+    def _profiles(self, names: Sequence[str]) -> list[Profile]:
+        profiles = []
+        for index, name in enumerate(names):
+            if not PROFILE_NAME.match(name):
+                raise StartRefused(f"profiles[{index}]", name, "not a profile name")
+            try:
+                profiles.append(load_profile(self._profile_path(name)))
+            except ProfileError as error:
+                raise StartRefused(f"profiles[{index}]", name, str(error)) from None
+        return profiles
+
+    def _profile_path(self, name: str) -> str | Path:
+        return name if self.profile_dir is None else self.profile_dir / f"{name}.yaml"
+
+    def _resumable_profiles(self, run_id: int, run: dict[str, Any] | None = None) -> list[Profile]:
+        """The run's profiles as it recorded them; refused if a file changed since."""
+        run = run or self._run(run_id)
+        names = (run.get("request") or {}).get("profiles")
+        if not names:
+            raise InvalidState(run_id, run["status"], "resume (it was not started by the service)")
+        profiles = self._profiles(names)
+        recorded = [p["hash"] for p in run["profiles"]]
+        if [p.hash for p in profiles] != recorded:
+            raise InvalidState(
+                run_id, run["status"], "resume (its profiles changed since it started)"
+            )
+        return profiles
+
+    def _committed_steps(self, run_id: int) -> int:
+        sequences = {w.sequence for w in self.store.windows(run_id)}
+        return len(sequences)
+
+    def _check_part(self, part: str) -> None:
+        try:
+            load_part(part, self.parts_dir)
+        except PartError as error:
+            raise StartRefused("part", part, str(error)) from None
+
+    def _check_slots(self, requests: Sequence[SlotRequest]) -> None:
+        known = [slot.id for slot in self.station.slot]
+        seen: set[int] = set()
+        serials: set[str] = set()
+        for index, request in enumerate(requests):
+            if request.slot not in known:
+                raise StartRefused(
+                    f"slots[{index}].slot", request.slot, f"the station has slots {known}"
+                )
+            if request.slot in seen:
+                raise StartRefused(f"slots[{index}].slot", request.slot, "given twice")
+            if request.serial in serials:
+                raise StartRefused(f"slots[{index}].serial", request.serial, "given twice")
+            seen.add(request.slot)
+            serials.add(request.serial)
+        if not requests:
+            raise StartRefused("slots", [], "at least one slot is needed")
+
+
+class _EngineJournal(RunJournal):
+    """Store the change, journal it, and publish it as an event."""
+
+    def __init__(self, store: Store, run_id: int, events: EventHub) -> None:
+        super().__init__(store, run_id)
+        self.events = events
+
+    def state(self, status: str, reason: str | None = None) -> None:
+        super().state(status, reason)
+        self.event("state", {"status": status, "reason": reason})
+
+    def slot(self, slot: int, status: str, reason: str | None = None) -> None:
+        super().slot(slot, status, reason)
+        self.event("slot", {"slot": slot, "status": status, "reason": reason})
+
+    def event(self, kind: str, data: dict[str, Any]) -> None:
+        event_id, at = self.store.add_event(self.run_id, kind, data)
+        self.events.publish(Event(event_id, self.run_id, kind, at, data))
+
+
+class _Metrics:
+    """The engine's Prometheus metrics."""
+
+    def __init__(self, registry: CollectorRegistry) -> None:
+        self.runs_started = Counter("turncal_runs_started", "Runs started.", registry=registry)
+        self.runs_ended = Counter(
+            "turncal_runs_ended", "Runs ended, by final status.", ["status"], registry=registry
+        )
+        self.run_active = Gauge(
+            "turncal_run_active", "1 while a run holds the table.", registry=registry
+        )
+        self.windows = Counter(
+            "turncal_windows_committed", "Windows committed.", ["slot"], registry=registry
+        )
+        self.rejected_frames = Counter(
+            "turncal_rejected_frames",
+            "IMU frames rejected in windows.",
+            ["slot"],
+            registry=registry,
+        )
+        self.position = Gauge(
+            "turncal_table_position_deg",
+            "Last known table angle (deg).",
+            ["axis"],
+            registry=registry,
+        )
+
+
+def _text(error: BaseException) -> str:
+    return f"{type(error).__name__}: {error}" if str(error) else type(error).__name__

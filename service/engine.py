@@ -14,35 +14,35 @@ import contextlib
 import dataclasses
 import hashlib
 import json
-import re
 import time
 from collections.abc import AsyncIterator, Sequence
 from contextlib import AbstractAsyncContextManager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from prometheus_client import CollectorRegistry, Counter, Gauge
+from prometheus_client import CollectorRegistry
 
 from drivers.imu import Imu, ImuError
 from drivers.turntable import Turntable
 from service.connections import StationDrivers
+from service.engine_journal import EngineJournal, EngineMetrics
+from service.engine_requests import (
+    EngineError,
+    IdempotencyConflict,
+    InvalidState,
+    StartRefused,
+    StartRequest,
+    TableBusy,
+    UnknownRun,
+    check_part,
+    check_slots,
+    load_profiles,
+)
 from service.events import Event, EventHub
-
-__all__ = [
-    "EngineError",
-    "Event",
-    "IdempotencyConflict",
-    "InvalidState",
-    "RunEngine",
-    "StartRefused",
-    "StartRequest",
-    "TableBusy",
-    "UnknownRun",
-]
-from service.parts import PartError, load_part
-from service.profiles import Profile, ProfileError, load_profile, predict_step_durations
+from service.parts import load_part
+from service.profiles import Profile, predict_step_durations
 from service.records import CalibrationRecord, WindowRecord
+from service.run_view import LiveRun, run_calibrations, run_view
 from service.runner import (
     RunError,
     RunJournal,
@@ -58,77 +58,19 @@ from service.store.schema import utc_now
 from service.store.store import ACTIVE_STATUSES
 from service.table_access import AXES, TableAccess, TableUnavailable
 
-PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+__all__ = [
+    "EngineError",
+    "Event",
+    "IdempotencyConflict",
+    "InvalidState",
+    "RunEngine",
+    "StartRefused",
+    "StartRequest",
+    "TableBusy",
+    "UnknownRun",
+]
+
 CLOSE_TIMEOUT_S = 60.0
-
-
-class EngineError(Exception):
-    """A request the engine refuses; the message is the detail for the caller."""
-
-
-class UnknownRun(EngineError):
-    def __init__(self, run_id: int) -> None:
-        super().__init__(f"unknown run {run_id}")
-        self.run_id = run_id
-
-
-class TableBusy(EngineError):
-    def __init__(self, run_id: int, status: str) -> None:
-        super().__init__(f"the table is busy: run {run_id} is {status}")
-        self.run_id = run_id
-
-
-class InvalidState(EngineError):
-    def __init__(self, run_id: int, status: str, action: str) -> None:
-        super().__init__(f"cannot {action} run {run_id}: it is {status}")
-        self.run_id = run_id
-        self.status = status
-
-
-class StartRefused(EngineError):
-    def __init__(self, field: str, value: Any, reason: str) -> None:
-        super().__init__(f"{field} = {value!r}: {reason}")
-        self.field = field
-        self.value = value
-
-
-class IdempotencyConflict(EngineError):
-    def __init__(self, key: str, run_id: int) -> None:
-        super().__init__(f"Idempotency-Key {key!r} started run {run_id} with a different request")
-        self.key = key
-        self.run_id = run_id
-
-
-@dataclass(frozen=True)
-class StartRequest:
-    """What the line asks for: units in slots, the profiles to run, lot and part number."""
-
-    slots: list[SlotRequest]
-    profiles: list[str]
-    lot: str
-    part: str
-
-    def as_json(self) -> dict[str, Any]:
-        return {
-            "slots": [{"slot": s.slot, "serial": s.serial} for s in self.slots],
-            "profiles": list(self.profiles),
-            "lot": self.lot,
-            "part": self.part,
-        }
-
-
-@dataclass
-class _LiveRun:
-    """The run holding the table now."""
-
-    run_id: int
-    profiles: list[Profile]
-    control: RunControl
-    predicted_s: list[float]
-    skip_steps: int
-    started_host_s: float
-    task: asyncio.Task[None] | None = None
-    progress: Progress | None = None
 
 
 class RunEngine:
@@ -151,11 +93,12 @@ class RunEngine:
         self.profile_dir = profile_dir
         self.events = EventHub()
         self.registry = CollectorRegistry()
-        self._metrics = _Metrics(self.registry)
+        self._metrics = EngineMetrics(self.registry)
         self.table = TableAccess(drivers.turntable, station.turntable.timeout_s, self._table_event)
-        self._live: _LiveRun | None = None
+        self._live: LiveRun | None = None
         self._start_lock = asyncio.Lock()
         self._imu_health: dict[int, dict[str, Any]] = {}
+        self._steps_of_run: dict[int, int] = {}
 
     # -- life of the service ---------------------------------------------------
 
@@ -223,12 +166,12 @@ class RunEngine:
                         raise IdempotencyConflict(idempotency_key, found[1])
                     return self.describe_run(found[1]), False
             self._refuse_if_busy()
-            profiles = self._profiles(request.profiles)
-            self._check_part(request.part)
+            profiles = load_profiles(self.profile_dir, request.profiles)
+            check_part(request.part, self.parts_dir)
             requests = [
                 SlotRequest(s.slot, s.serial, request.lot, request.part) for s in request.slots
             ]
-            self._check_slots(requests)
+            check_slots(self.station, requests)
             try:
                 plan_step_timeouts(self.station, requests, profiles)
             except RunError as error:
@@ -288,43 +231,8 @@ class RunEngine:
     def describe_run(self, run_id: int) -> dict[str, Any]:
         """The run view: state, progress, ETA and per-slot status."""
         run = self._run(run_id)
-        windows = self.store.windows(run_id)
-        counts: dict[int, int] = {}
-        for window in windows:
-            counts[window.slot] = counts.get(window.slot, 0) + 1
         live = self._live if self._live and self._live.run_id == run_id else None
-        progress, eta = self._progress(run, windows, live)
-        request = run.get("request") or {}
-        slots = []
-        for slot in run["slots"]:
-            slots.append(
-                {
-                    "slot": slot["slot"],
-                    "serial": slot["serial"],
-                    "lot": slot["lot"],
-                    "part": slot["part"],
-                    "status": slot["status"],
-                    "reason": slot["reason"],
-                    "windows": counts.get(slot["slot"], 0),
-                    "calibration": self._slot_calibration(run_id, slot["serial"]),
-                }
-            )
-        return {
-            "id": run["id"],
-            "station": run["station"],
-            "status": run["status"],
-            "reason": run["reason"],
-            "created_at": run["created_at"],
-            "started_at": run["started_at"],
-            "ended_at": run["ended_at"],
-            "created_by": run.get("created_by"),
-            "lot": request.get("lot", run["slots"][0]["lot"] if run["slots"] else ""),
-            "part": request.get("part", run["slots"][0]["part"] if run["slots"] else ""),
-            "profiles": run["profiles"],
-            "progress": progress,
-            "eta_s": eta,
-            "slots": slots,
-        }
+        return run_view(self.store, run, live, self._total_steps(run))
 
     def list_runs(
         self, status: str | None = None, lot: str | None = None, limit: int = 100
@@ -401,12 +309,12 @@ class RunEngine:
     def _launch(self, run_id: int, profiles: list[Profile], skip_steps: int) -> None:
         limits = self.station.turntable.limits
         predicted = [t for p in profiles for t in predict_step_durations(p, limits)]
-        live = _LiveRun(run_id, profiles, RunControl(), predicted, skip_steps, time.monotonic())
+        live = LiveRun(run_id, profiles, RunControl(), predicted, skip_steps, time.monotonic())
         self._live = live
         self._metrics.run_active.set(1)
         live.task = asyncio.create_task(self._execute(live))
 
-    async def _execute(self, live: _LiveRun) -> None:
+    async def _execute(self, live: LiveRun) -> None:
         journal = self._journal(live.run_id)
         try:
             async with self.table.lock:
@@ -448,7 +356,7 @@ class RunEngine:
             status = self.store.run(live.run_id)["status"]
             self._metrics.runs_ended.labels(status=status).inc()
             self._metrics.run_active.set(0)
-            for record in self._calibrations_of(live.run_id):
+            for record in run_calibrations(self.store, live.run_id):
                 journal.event(
                     "calibration",
                     {"serial": record.serial, "version": record.version, "passed": record.passed},
@@ -496,11 +404,11 @@ class RunEngine:
             failures=[failure.as_dict() for failure in verdict.failures],
         )
 
-    def _on_progress(self, live: _LiveRun, progress: Progress) -> None:
+    def _on_progress(self, live: LiveRun, progress: Progress) -> None:
         live.progress = progress
         self._publish(live.run_id, "progress", dataclasses.asdict(progress))
 
-    def _on_windows(self, journal: _EngineJournal, records: Sequence[WindowRecord]) -> None:
+    def _on_windows(self, journal: EngineJournal, records: Sequence[WindowRecord]) -> None:
         for record in records:
             self._metrics.windows.labels(slot=str(record.slot)).inc()
             self._metrics.rejected_frames.labels(slot=str(record.slot)).inc(record.rejected_frames)
@@ -528,70 +436,17 @@ class RunEngine:
     def _publish(self, run_id: int | None, kind: str, data: dict[str, Any]) -> None:
         self.events.publish(Event(None, run_id, kind, utc_now(), data))
 
-    def _journal(self, run_id: int) -> _EngineJournal:
-        return _EngineJournal(self.store, run_id, self.events)
-
-    def _progress(
-        self, run: dict[str, Any], windows: list[WindowRecord], live: _LiveRun | None
-    ) -> tuple[dict[str, Any], float | None]:
-        steps_done = len({w.sequence for w in windows})
-        if live is None:
-            total = self._total_steps(run) or steps_done
-            fraction = steps_done / total if total else 0.0
-            progress = {
-                "step": steps_done,
-                "steps": total,
-                "profile": None,
-                "phase": run["status"],
-                "window_fraction": 0.0,
-                "fraction": fraction,
-            }
-            return progress, None
-        predicted = live.predicted_s
-        total_s = sum(predicted) or 1.0
-        current = live.progress
-        step = current.step if current else steps_done + 1
-        within = current.window_fraction if current and current.phase != "moving" else 0.0
-        done_s = (
-            sum(predicted[: max(step - 1, 0)]) + within * predicted[min(step, len(predicted)) - 1]
-        )
-        fraction = min(done_s / total_s, 1.0)
-        start_fraction = sum(predicted[: live.skip_steps]) / total_s
-        elapsed = time.monotonic() - live.started_host_s
-        gained = fraction - start_fraction
-        eta = elapsed * (1.0 - fraction) / gained if gained > 0.01 else None
-        progress = {
-            "step": step,
-            "steps": len(predicted),
-            "profile": current.profile if current else None,
-            "phase": current.phase if current else "starting",
-            "window_fraction": within,
-            "fraction": fraction,
-        }
-        return progress, eta
+    def _journal(self, run_id: int) -> EngineJournal:
+        return EngineJournal(self.store, run_id, self.events)
 
     def _total_steps(self, run: dict[str, Any]) -> int | None:
-        try:
-            return sum(len(p.steps) for p in self._resumable_profiles(run["id"], run))
-        except EngineError:
-            return None
-
-    def _slot_calibration(self, run_id: int, serial: str) -> dict[str, Any] | None:
-        for record in self._calibrations_of(run_id):
-            if record.serial == serial:
-                return {
-                    "version": record.version,
-                    "passed": record.passed,
-                    "failures": record.failures,
-                }
-        return None
-
-    def _calibrations_of(self, run_id: int) -> list[CalibrationRecord]:
-        found = []
-        for slot in self.store.run(run_id)["slots"]:
-            with contextlib.suppress(Exception):
-                found += [r for r in self.store.history(slot["serial"]) if r.run_id == run_id]
-        return found
+        if run["id"] not in self._steps_of_run:
+            try:
+                profiles = self._resumable_profiles(run["id"], run)
+            except EngineError:
+                return None
+            self._steps_of_run[run["id"]] = sum(len(p.steps) for p in profiles)
+        return self._steps_of_run[run["id"]]
 
     def _run(self, run_id: int) -> dict[str, Any]:
         try:
@@ -602,7 +457,7 @@ class RunEngine:
             raise UnknownRun(run_id)
         return run
 
-    def _live_run(self, run_id: int, action: str) -> _LiveRun:
+    def _live_run(self, run_id: int, action: str) -> LiveRun:
         run = self._run(run_id)
         if self._live is None or self._live.run_id != run_id:
             raise InvalidState(run_id, run["status"], action)
@@ -615,27 +470,13 @@ class RunEngine:
         if busy is not None:
             raise TableBusy(busy["id"], busy["status"])
 
-    def _profiles(self, names: Sequence[str]) -> list[Profile]:
-        profiles = []
-        for index, name in enumerate(names):
-            if not PROFILE_NAME.match(name):
-                raise StartRefused(f"profiles[{index}]", name, "not a profile name")
-            try:
-                profiles.append(load_profile(self._profile_path(name)))
-            except ProfileError as error:
-                raise StartRefused(f"profiles[{index}]", name, str(error)) from None
-        return profiles
-
-    def _profile_path(self, name: str) -> str | Path:
-        return name if self.profile_dir is None else self.profile_dir / f"{name}.yaml"
-
     def _resumable_profiles(self, run_id: int, run: dict[str, Any] | None = None) -> list[Profile]:
         """The run's profiles as it recorded them; refused if a file changed since."""
         run = run or self._run(run_id)
         names = (run.get("request") or {}).get("profiles")
         if not names:
             raise InvalidState(run_id, run["status"], "resume (it was not started by the service)")
-        profiles = self._profiles(names)
+        profiles = load_profiles(self.profile_dir, names)
         recorded = [p["hash"] for p in run["profiles"]]
         if [p.hash for p in profiles] != recorded:
             raise InvalidState(
@@ -646,78 +487,6 @@ class RunEngine:
     def _committed_steps(self, run_id: int) -> int:
         sequences = {w.sequence for w in self.store.windows(run_id)}
         return len(sequences)
-
-    def _check_part(self, part: str) -> None:
-        try:
-            load_part(part, self.parts_dir)
-        except PartError as error:
-            raise StartRefused("part", part, str(error)) from None
-
-    def _check_slots(self, requests: Sequence[SlotRequest]) -> None:
-        known = [slot.id for slot in self.station.slot]
-        seen: set[int] = set()
-        serials: set[str] = set()
-        for index, request in enumerate(requests):
-            if request.slot not in known:
-                raise StartRefused(
-                    f"slots[{index}].slot", request.slot, f"the station has slots {known}"
-                )
-            if request.slot in seen:
-                raise StartRefused(f"slots[{index}].slot", request.slot, "given twice")
-            if request.serial in serials:
-                raise StartRefused(f"slots[{index}].serial", request.serial, "given twice")
-            seen.add(request.slot)
-            serials.add(request.serial)
-        if not requests:
-            raise StartRefused("slots", [], "at least one slot is needed")
-
-
-class _EngineJournal(RunJournal):
-    """Store the change, journal it, and publish it as an event."""
-
-    def __init__(self, store: Store, run_id: int, events: EventHub) -> None:
-        super().__init__(store, run_id)
-        self.events = events
-
-    def state(self, status: str, reason: str | None = None) -> None:
-        super().state(status, reason)
-        self.event("state", {"status": status, "reason": reason})
-
-    def slot(self, slot: int, status: str, reason: str | None = None) -> None:
-        super().slot(slot, status, reason)
-        self.event("slot", {"slot": slot, "status": status, "reason": reason})
-
-    def event(self, kind: str, data: dict[str, Any]) -> None:
-        event_id, at = self.store.add_event(self.run_id, kind, data)
-        self.events.publish(Event(event_id, self.run_id, kind, at, data))
-
-
-class _Metrics:
-    """The engine's Prometheus metrics."""
-
-    def __init__(self, registry: CollectorRegistry) -> None:
-        self.runs_started = Counter("turncal_runs_started", "Runs started.", registry=registry)
-        self.runs_ended = Counter(
-            "turncal_runs_ended", "Runs ended, by final status.", ["status"], registry=registry
-        )
-        self.run_active = Gauge(
-            "turncal_run_active", "1 while a run holds the table.", registry=registry
-        )
-        self.windows = Counter(
-            "turncal_windows_committed", "Windows committed.", ["slot"], registry=registry
-        )
-        self.rejected_frames = Counter(
-            "turncal_rejected_frames",
-            "IMU frames rejected in windows.",
-            ["slot"],
-            registry=registry,
-        )
-        self.position = Gauge(
-            "turncal_table_position_deg",
-            "Last known table angle (deg).",
-            ["axis"],
-            registry=registry,
-        )
 
 
 def _text(error: BaseException) -> str:

@@ -1,0 +1,253 @@
+"""Pass/fail limits of a part number, read from ``profiles/parts/<PART>.yaml``.
+
+Every limit is in report units (accel bias mg, gyro bias deg/h, K ppm; see
+service/units.py) and is inclusive. A group key (``accel.b``, ``gyro.K.diag``,
+``gyro.K.off``, ...) applies to the parameters it names; an exact parameter name
+overrides its group. Errors are one line naming the file, the field and the value.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Annotated, Literal, TypeVar
+
+import yaml
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from service.records import CalibrationRecord
+from service.solver import AXIS_NAMES, parameter_names
+from service.units import report_scale, report_value
+
+PARTS_DIR = Path(__file__).resolve().parent.parent / "profiles" / "parts"
+PART_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
+TRIADS = ("accel", "gyro")
+PARAMETER_NAMES = tuple(name for triad in TRIADS for name in parameter_names(triad))
+
+Triad = Literal["accel", "gyro"]
+Value = TypeVar("Value")
+
+
+class PartError(ValueError):
+    """A part file is missing, malformed or leaves a parameter unchecked."""
+
+
+def _group_members() -> dict[str, tuple[str, ...]]:
+    """Group key -> the exact parameter names it covers (groups do not overlap)."""
+    groups: dict[str, tuple[str, ...]] = {}
+    for triad in TRIADS:
+        groups[f"{triad}.b"] = tuple(f"{triad}.b.{axis}" for axis in AXIS_NAMES)
+        groups[f"{triad}.K.diag"] = tuple(f"{triad}.K.{axis}{axis}" for axis in AXIS_NAMES)
+        groups[f"{triad}.K.off"] = tuple(
+            f"{triad}.K.{row}{column}"
+            for row in AXIS_NAMES
+            for column in AXIS_NAMES
+            if row != column
+        )
+    return groups
+
+
+GROUPS = _group_members()
+
+
+def _known_key(key: str) -> str:
+    if key not in GROUPS and key not in PARAMETER_NAMES:
+        raise ValueError(
+            f"unknown parameter or group: use a group ({', '.join(GROUPS)}) "
+            "or an exact name such as gyro.b.z"
+        )
+    return key
+
+
+def _ordered(interval: list[float]) -> list[float]:
+    low, high = interval
+    if low > high:
+        raise ValueError(f"min {low:g} is above max {high:g}")
+    return interval
+
+
+def _expand(values: dict[str, Value]) -> dict[str, Value]:
+    """Group and exact keys -> exact names in PARAMETER_NAMES order (exact names win)."""
+    exact: dict[str, Value] = {}
+    for key, value in values.items():
+        for name in GROUPS.get(key, ()):
+            exact.setdefault(name, value)
+    exact.update({key: value for key, value in values.items() if key in PARAMETER_NAMES})
+    return {name: exact[name] for name in PARAMETER_NAMES if name in exact}
+
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+Key = Annotated[str, AfterValidator(_known_key)]
+Interval = Annotated[list[Finite], Field(min_length=2, max_length=2), AfterValidator(_ordered)]
+
+
+class _PartFile(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    part: str = Field(pattern=PART_PATTERN)
+    limits_version: int = Field(ge=1)
+    description: str = ""
+    params: dict[Key, Interval]
+    sigma_max: dict[Key, Positive] = {}
+    residual_rms_max: dict[Triad, Positive] = {}
+    condition_max: dict[Triad, Annotated[float, Field(ge=1.0, allow_inf_nan=False)]] = {}
+
+    @field_validator("params")
+    @classmethod
+    def _covers_all(cls, params: dict[str, list[float]]) -> dict[str, list[float]]:
+        uncovered = [name for name in PARAMETER_NAMES if name not in _expand(params)]
+        if uncovered:
+            raise ValueError(
+                f"no limit for {', '.join(uncovered)}: every one of the "
+                f"{len(PARAMETER_NAMES)} parameters needs a group or an exact name"
+            )
+        return params
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One failed check; ``value`` and the limits in report units (``unit``)."""
+
+    check: str
+    value: float
+    low: float | None
+    high: float | None
+    unit: str
+    message: str
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The outcome of one calibration against one version of a part's limits."""
+
+    part: str
+    limits_version: int
+    passed: bool
+    failures: tuple[Failure, ...]
+
+
+def _above(check: str, what: str, value: float, high: float, unit: str) -> list[Failure]:
+    """One failure if ``value`` exceeds ``high`` (NaN fails too), else none."""
+    if value <= high:
+        return []
+    shown = f" {unit}" if unit else ""
+    message = f"{what} = {value:.6g}{shown} above {high:g}{shown}"
+    return [Failure(check, value, None, high, unit, message)]
+
+
+@dataclass(frozen=True)
+class PartLimits:
+    """The limits of one part, expanded to exact parameter names (report units)."""
+
+    part: str
+    limits_version: int
+    description: str
+    params: dict[str, tuple[float, float]]
+    sigma_max: dict[str, float]
+    residual_rms_max: dict[str, float]
+    condition_max: dict[str, float]
+
+    def evaluate(self, record: CalibrationRecord) -> Verdict:
+        """Check every parameter, sigma, residual RMS and condition number of ``record``.
+
+        ``record`` holds all 24 parameters and both triads' residual RMS and condition.
+        """
+        failures = [
+            *self._parameter_failures(record),
+            *self._sigma_failures(record),
+            *self._residual_failures(record),
+            *self._condition_failures(record),
+        ]
+        return Verdict(self.part, self.limits_version, not failures, tuple(failures))
+
+    def _parameter_failures(self, record: CalibrationRecord) -> list[Failure]:
+        failures = []
+        for name, (low, high) in self.params.items():
+            value = report_value(name, record.params[name].estimate)
+            if not low <= value <= high:
+                unit = report_scale(name)[1]
+                message = f"{name} = {value:.6g} {unit} outside [{low:g}, {high:g}] {unit}"
+                failures.append(Failure(name, value, low, high, unit, message))
+        return failures
+
+    def _sigma_failures(self, record: CalibrationRecord) -> list[Failure]:
+        failures = []
+        for name, high in self.sigma_max.items():
+            factor, unit = report_scale(name)
+            sigma = record.params[name].sigma * factor
+            failures += _above(f"sigma:{name}", f"sigma of {name}", sigma, high, unit)
+        return failures
+
+    def _residual_failures(self, record: CalibrationRecord) -> list[Failure]:
+        """Residual RMS is stored in SI; the limits are in mg (accel) and deg/h (gyro)."""
+        failures = []
+        for triad, high in self.residual_rms_max.items():
+            factor, unit = report_scale(f"{triad}.b.x")
+            rms = record.residual_rms[triad] * factor
+            failures += _above(f"residual_rms:{triad}", f"{triad} residual RMS", rms, high, unit)
+        return failures
+
+    def _condition_failures(self, record: CalibrationRecord) -> list[Failure]:
+        failures = []
+        for triad, high in self.condition_max.items():
+            condition = record.condition[triad]
+            failures += _above(
+                f"condition:{triad}", f"{triad} condition number", condition, high, ""
+            )
+        return failures
+
+
+def _first_error(error: ValidationError) -> str:
+    first, more = error.errors()[0], error.error_count() - 1
+    where = ".".join(str(part) for part in first["loc"] if part != "[key]") or "(top level)"
+    value = first.get("input")
+    shown = "" if isinstance(value, dict) else f" (got {value!r})"
+    extra = f" [+{more} more]" if more else ""
+    return f"{where}: {first['msg'].removeprefix('Value error, ')}{shown}{extra}"
+
+
+def known_parts(parts_dir: Path | None = None) -> list[str]:
+    """Part numbers with a limits file in ``parts_dir`` (default ``PARTS_DIR``), sorted."""
+    folder = PARTS_DIR if parts_dir is None else parts_dir
+    stems = (path.stem for path in folder.glob("*.yaml"))
+    return sorted(stem for stem in stems if re.fullmatch(PART_PATTERN, stem))
+
+
+def load_part(part: str, parts_dir: Path | None = None) -> PartLimits:
+    """Read and validate ``<parts_dir>/<part>.yaml``; PartError if unknown or invalid."""
+    folder = PARTS_DIR if parts_dir is None else parts_dir
+    if not re.fullmatch(PART_PATTERN, part):
+        raise PartError(f"part {part!r}: must match {PART_PATTERN}")
+    path = folder / f"{part}.yaml"
+    if not path.is_file():
+        known = ", ".join(known_parts(folder)) or "none"
+        raise PartError(f"{path}: unknown part {part!r} (no such file); known parts: {known}")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise PartError(f"{path}: cannot read: {error.strerror or error}") from None
+    except yaml.YAMLError as error:
+        raise PartError(f"{path}: not valid YAML: {' '.join(str(error).split())}") from None
+    if not isinstance(data, dict):
+        raise PartError(f"{path}: top level must be a mapping (got {type(data).__name__})")
+    try:
+        spec = _PartFile.model_validate(data)
+    except ValidationError as error:
+        raise PartError(f"{path}: {_first_error(error)}") from None
+    if spec.part != part:
+        raise PartError(f"{path}: part: must equal the file name stem {part!r} (got {spec.part!r})")
+    intervals = {key: (low, high) for key, (low, high) in spec.params.items()}
+    return PartLimits(
+        part=spec.part,
+        limits_version=spec.limits_version,
+        description=spec.description,
+        params=_expand(intervals),
+        sigma_max=_expand(dict(spec.sigma_max)),
+        residual_rms_max={triad: rms for triad, rms in spec.residual_rms_max.items()},
+        condition_max={triad: most for triad, most in spec.condition_max.items()},
+    )

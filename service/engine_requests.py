@@ -13,7 +13,13 @@ from pathlib import Path
 from typing import Any
 
 from service.parts import PartError, load_part
-from service.profiles import Profile, ProfileError, load_profile
+from service.profiles import (
+    PROFILE_DIR,
+    Profile,
+    ProfileError,
+    available_profiles,
+    load_profile,
+)
 from service.runner import SlotRequest
 from service.station import StationConfig
 
@@ -81,7 +87,10 @@ def load_profiles(profile_dir: Path | None, names: Sequence[str]) -> list[Profil
     for index, name in enumerate(names):
         if not PROFILE_NAME.match(name):
             raise StartRefused(f"profiles[{index}]", name, "not a profile name")
-        source = name if profile_dir is None else profile_dir / f"{name}.yaml"
+        source = (profile_dir or PROFILE_DIR) / f"{name}.yaml"
+        if not source.is_file():
+            known = ", ".join(available_profiles())
+            raise StartRefused(f"profiles[{index}]", name, f"unknown profile; available: {known}")
         try:
             profiles.append(load_profile(source))
         except ProfileError as error:

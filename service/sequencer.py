@@ -301,6 +301,8 @@ class Sequencer:
         self._progress(Progress(progress.profile, progress.step, progress.steps, "paused", 1.0))
         await self.table.run_at((0.0, 0.0, 0.0))
         await self._wait_motion(self.timeouts.motion_margin_s)
+        if not self.control.pause.is_set():
+            return  # the pause was cancelled while the table came to rest
         if self.hooks.paused is not None:
             self.hooks.paused()
         while not self.control.resume.is_set():

@@ -16,6 +16,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from service import sequencer
+from service.access import Role, issue_key
 from service.connections import DriverConfigError, apply_overrides, build_drivers
 from service.demo import run_demo
 from service.design import NoiseSpec, NoiseSpecError, check_plan
@@ -348,6 +349,88 @@ def show(serial: str, db: DbOption = None) -> None:
                     "*" if record.version == active else "",
                 )
             console.print(table)
+
+    guarded(body)
+
+
+keys_app = typer.Typer(help="API keys of the station service.")
+app.add_typer(keys_app, name="keys")
+
+
+@app.command()
+def serve(
+    config: Annotated[
+        Path | None, typer.Option(help="Station TOML; without it, the simulated bench.")
+    ] = None,
+    host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port to listen on; 0 takes a free one.")] = 8000,
+    speed: Annotated[
+        float | None, typer.Option(help="Simulated-bench speed-up (default 100; no --config).")
+    ] = None,
+    turntable: Annotated[str | None, typer.Option(help="DRIVER+URL override.")] = None,
+    imu: Annotated[list[str] | None, typer.Option(help="SLOT=FORMAT+URL override.")] = None,
+    db: DbOption = None,
+) -> None:
+    """Serve the REST API (OpenAPI at /docs) until SIGTERM or Ctrl-C.
+
+    The first line printed is JSON: the service's url, the station name and the
+    runs found interrupted at start-up.
+    """
+
+    # Imported here: the web stack stays out of the other commands (``turncal sim`` above all).
+    from service.serve import ServeError
+    from service.serve import serve as serve_station
+
+    def body() -> None:
+        with opened_store(db) as (store, raw_dir):
+            try:
+                serve_station(store, raw_dir, config, host, port, speed, turntable, imu or [])
+            except ServeError as error:
+                fail(str(error))
+
+    guarded(body)
+
+
+@keys_app.command("create")
+def keys_create(
+    role: Annotated[Role, typer.Option(help="station, technician or admin.")],
+    name: Annotated[str | None, typer.Option(help="Who holds the key (default: the role).")] = None,
+    db: DbOption = None,
+) -> None:
+    """Create an API key and print it, once: it is stored only as a hash."""
+
+    def body() -> None:
+        with opened_store(db) as (store, _):
+            key_id, full_key = issue_key(store, role, name or role)
+        print(full_key, flush=True)
+        errors.print(f"key {key_id} ({role}): keep it now, it cannot be shown again")
+
+    guarded(body)
+
+
+@keys_app.command("list")
+def keys_list(db: DbOption = None) -> None:
+    """List the API keys (never the keys themselves)."""
+
+    def body() -> None:
+        with opened_store(db) as (store, _):
+            table = Table("id", "name", "role", "prefix", "created", "revoked")
+            for key in store.api_keys():
+                cells = (key["id"], key["name"], key["role"], key["prefix"], key["created_at"])
+                table.add_row(*(str(cell) for cell in cells), key["revoked_at"] or "")
+            console.print(table)
+
+    guarded(body)
+
+
+@keys_app.command("revoke")
+def keys_revoke(key_id: int, db: DbOption = None) -> None:
+    """Revoke an API key: the service refuses it from the next request on."""
+
+    def body() -> None:
+        with opened_store(db) as (store, _):
+            store.revoke_api_key(key_id)
+        console.print(f"key {key_id} revoked")
 
     guarded(body)
 

@@ -8,13 +8,12 @@ the run so far, whatever the table's speed.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import time
 from dataclasses import dataclass
 from typing import Any
 
 from service.profiles import Profile
-from service.records import CalibrationRecord, WindowRecord
+from service.records import CalibrationRecord
 from service.sequencer import Progress, RunControl
 from service.store import Store
 
@@ -37,11 +36,8 @@ def run_view(
     store: Store, run: dict[str, Any], live: LiveRun | None, total_steps: int | None
 ) -> dict[str, Any]:
     """The run as the API shows it; ``live`` when it holds the table now."""
-    windows = store.windows(run["id"])
-    counts: dict[int, int] = {}
-    for window in windows:
-        counts[window.slot] = counts.get(window.slot, 0) + 1
-    progress, eta = _progress(run, windows, live, total_steps)
+    counts, steps_done = store.window_counts(run["id"])
+    progress, eta = _progress(run, steps_done, live, total_steps)
     calibrations = {record.serial: record for record in run_calibrations(store, run["id"])}
     request = run.get("request") or {}
     first = run["slots"][0] if run["slots"] else {"lot": "", "part": ""}
@@ -86,20 +82,15 @@ def run_view(
 
 def run_calibrations(store: Store, run_id: int) -> list[CalibrationRecord]:
     """The calibration versions a run produced, one per calibrated slot."""
-    found = []
-    for slot in store.run(run_id)["slots"]:
-        with contextlib.suppress(Exception):
-            found += [r for r in store.history(slot["serial"]) if r.run_id == run_id]
-    return found
+    return store.run_calibrations(run_id)
 
 
 def _progress(
     run: dict[str, Any],
-    windows: list[WindowRecord],
+    steps_done: int,
     live: LiveRun | None,
     total_steps: int | None,
 ) -> tuple[dict[str, Any], float | None]:
-    steps_done = len({w.sequence for w in windows})
     if live is None:
         total = total_steps or steps_done
         progress = {

@@ -285,6 +285,18 @@ class Store(AccessTables, JournalTables, ReviewTables):
             rows = conn.execute(query).mappings().all()
         return [window_from_row(row) for row in rows]
 
+    def window_counts(self, run_id: int) -> tuple[dict[int, int], int]:
+        """Committed windows per slot of a run, and how many steps have any window."""
+        per_slot = select(windows.c.slot, func.count()).where(windows.c.run_id == run_id)
+        steps = select(func.count(func.distinct(windows.c.sequence))).where(
+            windows.c.run_id == run_id
+        )
+        with self._read(f"count windows of run {run_id}") as conn:
+            counts = {
+                slot: count for slot, count in conn.execute(per_slot.group_by(windows.c.slot))
+            }
+            return counts, int(conn.execute(steps).scalar_one())
+
     # -- calibrations --------------------------------------------------------
 
     def add_calibration(self, record: CalibrationRecord) -> CalibrationRecord:
@@ -341,6 +353,16 @@ class Store(AccessTables, JournalTables, ReviewTables):
         if row is None:
             raise StoreError(missing)
         return calibration_from_row(row)
+
+    def run_calibrations(self, run_id: int) -> list[CalibrationRecord]:
+        """The calibration versions made from a run, by serial."""
+        query = (
+            select(calibrations)
+            .where(calibrations.c.run_id == run_id)
+            .order_by(calibrations.c.serial, calibrations.c.version)
+        )
+        with self._read(f"read calibrations of run {run_id}") as conn:
+            return [calibration_from_row(row) for row in conn.execute(query).mappings()]
 
     def history(self, serial: str) -> list[CalibrationRecord]:
         """Every calibration version of the unit, oldest first."""

@@ -1,0 +1,87 @@
+"""The FastAPI application of the station service: routers, errors, audit, metrics."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+
+from service.api.auth import AuditMiddleware
+from service.api.metrics import HttpMetrics, MetricsMiddleware
+from service.api.models import Problem
+from service.api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
+from service.api.routes import calibrations, keys, runs, system, turntable, units
+from service.engine import RunEngine
+
+ROUTERS = (
+    runs.router,
+    units.router,
+    calibrations.router,
+    turntable.router,
+    keys.router,
+    system.router,
+    system.metrics_router,
+)
+PROBLEM_CONTENT = {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}
+DESCRIPTION = """\
+Calibration runs on a 3-axis turntable for the production line. Every route but
+`/api/v1/health` needs an API key (`Authorization: Bearer tc_...`, made with
+`turncal keys create --role station|technician|admin`); every error is an RFC 9457
+problem (`application/problem+json`).
+"""
+
+
+class StationApi(FastAPI):
+    """FastAPI whose OpenAPI document says what it does: every error is a problem."""
+
+    def openapi(self) -> dict[str, Any]:
+        if self.openapi_schema is None:
+            schema = super().openapi()
+            schemas = schema.setdefault("components", {}).setdefault("schemas", {})
+            schemas["Problem"] = Problem.model_json_schema(
+                ref_template="#/components/schemas/{model}"
+            )
+            for path in schema["paths"].values():
+                for operation in path.values():
+                    responses = operation["responses"]
+                    if "requestBody" in operation:  # a body that is not JSON at all
+                        responses.setdefault("400", {"description": "Bad Request"})
+                    for status, response in responses.items():
+                        if int(status) >= 400:
+                            response["content"] = PROBLEM_CONTENT
+            for unused in ("HTTPValidationError", "ValidationError"):  # FastAPI's own 422 body
+                schemas.pop(unused, None)
+        return super().openapi()
+
+
+def create_app(engine: RunEngine) -> FastAPI:
+    """The app serving ``engine`` (one app per engine: its metrics join the engine's registry).
+
+    The app's lifespan opens the engine and closes it at shutdown;
+    ``app.state.interrupted`` holds the runs found interrupted when it opened.
+    """
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        app.state.interrupted = await engine.open()
+        try:
+            yield
+        finally:
+            await engine.close()
+
+    app = StationApi(
+        title="turncal station service",
+        version=system.service_version(),
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.engine = engine
+    app.state.interrupted = []
+    for router in ROUTERS:  # each carries its full paths, the metrics' route templates
+        app.include_router(router)
+    install_problem_handlers(app)
+    app.add_middleware(AuditMiddleware, store=engine.store)
+    app.add_middleware(MetricsMiddleware, metrics=HttpMetrics(engine.registry))
+    return app

@@ -1,0 +1,293 @@
+"""Request bodies and response models of the REST API (``/api/v1``).
+
+Bodies reject unknown fields. Angles are degrees, rates deg/s; calibration
+parameters carry SI values and the same values in report units (mg, deg/h, ppm).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from service.access import Role
+
+SERIAL_PATTERN = r"^[0-9A-Za-z_-]{1,32}$"
+ROW_ID_MAX = 2**63 - 1  # ids and versions are 64-bit database integers
+
+RunStatus = Literal[
+    "queued",
+    "running",
+    "pausing",
+    "paused",
+    "aborting",
+    "aborted",
+    "completed",
+    "failed",
+    "interrupted",
+]
+# Three values per axis (x, y, z or outer, middle, inner); lists, not tuples, so that the
+# OpenAPI document says "array of 3" without prefixItems, which not every tool reads.
+Triple = Annotated[list[float], Field(min_length=3, max_length=3)]
+Modes = Annotated[list[str], Field(min_length=3, max_length=3)]
+
+
+class Body(BaseModel):
+    """A request body: unknown fields are an error."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+# -- request bodies ------------------------------------------------------------
+
+
+class SlotSelection(Body):
+    slot: int = Field(ge=1, le=ROW_ID_MAX, description="Fixture slot id of the station.")
+    serial: str = Field(pattern=SERIAL_PATTERN, description="Serial the unit must report.")
+
+
+class StartRun(Body):
+    """Calibrate the units in these slots with these profiles."""
+
+    slots: list[SlotSelection] = Field(min_length=1)
+    lot: str = Field(min_length=1, max_length=64)
+    part: str = Field(min_length=1, max_length=64, description="Part number (limits file).")
+    profiles: list[Annotated[str, Field(min_length=1, max_length=256)]] = Field(
+        min_length=1, max_length=8, description="Profile names, run in order."
+    )
+
+
+class Approval(Body):
+    reason: str | None = Field(default=None, max_length=500)
+
+
+class Revocation(Body):
+    reason: str = Field(min_length=1, max_length=500)
+
+
+class Jog(Body):
+    """Move one axis by ``delta_deg`` (degrees, non-zero, at most 90 either way)."""
+
+    axis: Literal["outer", "middle", "inner"]
+    delta_deg: float = Field(ge=-90.0, le=90.0, allow_inf_nan=False)
+
+    @field_validator("delta_deg")
+    @classmethod
+    def _moves(cls, value: float) -> float:
+        if value == 0.0:
+            raise ValueError("delta_deg must not be 0")
+        return value
+
+
+class NewKey(Body):
+    name: str = Field(min_length=1, max_length=64, description="Who or what holds the key.")
+    role: Role
+
+
+# -- responses -----------------------------------------------------------------
+
+
+class ProfileRef(BaseModel):
+    name: str
+    hash: str
+
+
+class RunProgress(BaseModel):
+    """Where a run is: step (1-based) of steps, fraction of the current window and of the run."""
+
+    step: int
+    steps: int
+    profile: str | None
+    phase: str | None
+    window_fraction: float
+    fraction: float
+
+
+class LimitFailure(BaseModel):
+    """A pass/fail check the calibration failed; value and limits in ``unit`` (report units)."""
+
+    check: str
+    value: float
+    low: float | None
+    high: float | None
+    unit: str
+    message: str
+
+
+class SlotVerdict(BaseModel):
+    version: int
+    passed: bool | None
+    failures: list[LimitFailure]
+
+
+class SlotView(BaseModel):
+    slot: int
+    serial: str
+    lot: str
+    part: str
+    status: Literal["pending", "running", "completed", "failed"]
+    reason: str | None
+    windows: int
+    calibration: SlotVerdict | None
+
+
+class RunView(BaseModel):
+    id: int
+    station: str
+    status: RunStatus
+    reason: str | None
+    created_at: str
+    started_at: str | None
+    ended_at: str | None
+    created_by: str | None = Field(description="Key name of who started it (null: the CLI).")
+    lot: str
+    part: str
+    profiles: list[ProfileRef]
+    progress: RunProgress
+    eta_s: float | None = Field(description="Seconds until the run ends, when known.")
+    slots: list[SlotView]
+
+
+class WindowView(BaseModel):
+    """One committed window of one slot (``service.records.WindowRecord``).
+
+    Vectors are in the IMU's axes: specific force m/s^2, angular rate rad/s;
+    table angles deg, rates deg/s; times s; temperature degrees Celsius.
+    """
+
+    id: int | None
+    run_id: int
+    slot: int
+    sequence: int
+    profile: str
+    step_index: int
+    kind: Literal["static", "rate"]
+    sample_count: int
+    duration_s: float
+    measured_specific_force: Triple
+    measured_angular_rate: Triple
+    specific_force_std: Triple
+    angular_rate_std: Triple
+    specific_force_standard_error: Triple
+    angular_rate_standard_error: Triple
+    reference_specific_force: Triple
+    reference_angular_rate: Triple
+    reference_rate_sigma: Triple
+    start_position_deg: Triple
+    mean_rate_deg_s: Triple
+    temperature_c: float
+    sample_time_s: float | None
+    time_offset_s: float
+    time_offset_sigma_s: float
+    rejected_frames: int
+    lost_samples: int
+
+
+class UnitView(BaseModel):
+    serial: str
+    part: str
+    lot: str
+    created_at: str
+    active_version: int | None
+
+
+class ParameterView(BaseModel):
+    estimate: float
+    sigma: float
+    unit: str = Field(description="SI unit of estimate and sigma.")
+    report_estimate: float = Field(description="K diagonal: relative to 1.")
+    report_sigma: float
+    report_unit: str
+
+
+class Estimate(BaseModel):
+    estimate: float
+    sigma: float
+
+
+class Review(BaseModel):
+    action: Literal["approve", "revoke"]
+    actor: str
+    reason: str | None
+    at: str
+
+
+class CalibrationView(BaseModel):
+    serial: str
+    version: int
+    run_id: int
+    created_at: str
+    solver_version: str
+    profile_hash: str
+    active: bool
+    approval: Literal["pending", "approved", "revoked"]
+    reviews: list[Review]
+    part: str
+    limits_version: int | None
+    passed: bool | None
+    failures: list[LimitFailure]
+    params: dict[str, ParameterView]
+    bias_drift: dict[str, Estimate] = Field(description="m/s^2/s or rad/s/s.")
+    residual_rms: dict[str, float] = Field(description="accel m/s^2, gyro rad/s.")
+    condition: dict[str, float]
+    window_ids: list[int]
+
+
+class TableState(BaseModel):
+    """The turntable as last seen: by the running run, or by the monitor between runs."""
+
+    connected: bool
+    source: Literal["run", "monitor"]
+    at: str | None
+    position_deg: Triple | None
+    rate_deg_s: Triple | None
+    interlock_closed: bool | None
+    interlock_fault: bool | None
+    mode: Modes | None
+    error: str | None
+
+
+class Health(BaseModel):
+    status: Literal["ok", "degraded"]
+    version: str
+    station: str
+    table: dict[str, Any]
+    imus: dict[str, Any]
+    run_id: int | None
+
+
+class KeyView(BaseModel):
+    id: int
+    name: str
+    role: Role
+    prefix: str
+    created_at: str
+    revoked_at: str | None
+
+
+class IssuedKey(KeyView):
+    key: str = Field(description="The whole key; shown this once and never stored.")
+
+
+class AuditEntry(BaseModel):
+    id: int
+    at: str
+    actor: str
+    key_id: int | None
+    role: str | None
+    method: str
+    path: str
+    status: int
+    detail: dict[str, Any] | None
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem; extension members (``run_id``, ``errors``, ...) may follow."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str
+    title: str
+    status: int
+    detail: str
+    instance: str

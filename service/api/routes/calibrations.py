@@ -1,0 +1,164 @@
+"""Calibration versions of a unit: history, the active one, review, exports."""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Body, Path, Query
+from fastapi.responses import JSONResponse, Response
+
+from service import exports
+from service.api import API_PREFIX, EngineDep
+from service.api.auth import StationKey, TechnicianKey
+from service.api.models import ROW_ID_MAX, Approval, CalibrationView, Revocation
+from service.api.problems import problem_responses
+from service.api.routes.units import Serial, known_unit
+from service.records import CalibrationRecord, ParameterEstimate
+from service.store import Store
+from service.store.reviews import approval
+from service.units import report_scale, report_value
+
+router = APIRouter(prefix=API_PREFIX, tags=["calibrations"])
+
+Version = Annotated[int, Path(ge=1, le=ROW_ID_MAX, description="Calibration version (1, 2, ...).")]
+EXPORT_TYPES = {"json": "application/json", "csv": "text/csv", "c": "text/x-c"}
+UNSAFE_IN_FILENAME = re.compile(r"[^0-9A-Za-z_.-]")
+READ_RESPONSES = problem_responses(401, 403, 404, 422)
+REVIEW_RESPONSES = problem_responses(401, 403, 404, 409, 422)
+
+
+def parameter_view(name: str, value: ParameterEstimate) -> dict[str, Any]:
+    """A parameter in SI and in report units (K diagonal relative to 1)."""
+    factor, report_unit = report_scale(name)
+    return {
+        "estimate": value.estimate,
+        "sigma": value.sigma,
+        "unit": exports.UNITS.get(name.rsplit(".", 1)[0], exports.UNITS["K"]),
+        "report_estimate": report_value(name, value.estimate),
+        "report_sigma": value.sigma * factor,
+        "report_unit": report_unit,
+    }
+
+
+def calibration_view(store: Store, record: CalibrationRecord) -> dict[str, Any]:
+    """A calibration version with its approval state, reviews and verdict."""
+    reviews = store.reviews(record.serial)
+    return {
+        "serial": record.serial,
+        "version": record.version,
+        "run_id": record.run_id,
+        "created_at": record.created_at,
+        "solver_version": record.solver_version,
+        "profile_hash": record.profile_hash,
+        "active": store.active_version(record.serial) == record.version,
+        "approval": approval(reviews, record.version),
+        "reviews": [review for review in reviews if review["version"] == record.version],
+        "part": record.part,
+        "limits_version": record.limits_version,
+        "passed": record.passed,
+        "failures": record.failures,
+        "params": {name: parameter_view(name, value) for name, value in record.params.items()},
+        "bias_drift": record.bias_drift,
+        "residual_rms": record.residual_rms,
+        "condition": record.condition,
+        "window_ids": record.window_ids,
+    }
+
+
+@router.get(
+    "/units/{serial}/calibrations",
+    response_model=list[CalibrationView],
+    responses=READ_RESPONSES,
+)
+def list_calibrations(serial: Serial, engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
+    """Every calibration version of the unit, oldest first."""
+    known_unit(engine.store, serial)
+    return [calibration_view(engine.store, record) for record in engine.store.history(serial)]
+
+
+@router.get("/units/{serial}/calibration", response_model=CalibrationView, responses=READ_RESPONSES)
+def active_calibration(serial: Serial, engine: EngineDep, _: StationKey) -> dict[str, Any]:
+    """The unit's active calibration (404 when none is active)."""
+    return calibration_view(engine.store, engine.store.calibration(serial))
+
+
+@router.get(
+    "/units/{serial}/calibrations/{version}",
+    response_model=CalibrationView,
+    responses=READ_RESPONSES,
+)
+def get_calibration(
+    serial: Serial, version: Version, engine: EngineDep, _: StationKey
+) -> dict[str, Any]:
+    """One calibration version."""
+    return calibration_view(engine.store, engine.store.calibration(serial, version))
+
+
+@router.post(
+    "/units/{serial}/calibrations/{version}/approve",
+    response_model=CalibrationView,
+    responses=REVIEW_RESPONSES,
+)
+def approve_calibration(
+    serial: Serial,
+    version: Version,
+    engine: EngineDep,
+    principal: TechnicianKey,
+    body: Annotated[Approval | None, Body()] = None,
+) -> dict[str, Any]:
+    """Approve a version for flashing (409 when it is revoked or failed its limits)."""
+    reason = None if body is None else body.reason
+    record = engine.store.review_calibration(serial, version, "approve", principal.name, reason)
+    return calibration_view(engine.store, record)
+
+
+@router.post(
+    "/units/{serial}/calibrations/{version}/revoke",
+    response_model=CalibrationView,
+    responses=REVIEW_RESPONSES,
+)
+def revoke_calibration(
+    serial: Serial, version: Version, body: Revocation, engine: EngineDep, principal: TechnicianKey
+) -> dict[str, Any]:
+    """Revoke a version; the unit's active pointer moves off it."""
+    record = engine.store.review_calibration(serial, version, "revoke", principal.name, body.reason)
+    return calibration_view(engine.store, record)
+
+
+@router.get(
+    "/units/{serial}/calibrations/{version}/export",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The calibration as JSON, CSV or a C header for firmware.",
+            "content": {
+                EXPORT_TYPES["json"]: {"schema": {"type": "object"}},
+                EXPORT_TYPES["csv"]: {"schema": {"type": "string"}},
+                EXPORT_TYPES["c"]: {"schema": {"type": "string"}},
+            },
+        },
+        **READ_RESPONSES,
+    },
+)
+def export_calibration(
+    serial: Serial,
+    version: Version,
+    engine: EngineDep,
+    _: StationKey,
+    export_format: Annotated[
+        Literal["json", "csv", "c"], Query(alias="format", description="json, csv or c.")
+    ] = "json",
+) -> Response:
+    """Export a version: JSON (with units and format version), CSV, or a C header."""
+    record = engine.store.calibration(serial, version)
+    unit = known_unit(engine.store, serial)
+    if export_format == "json":
+        return JSONResponse(exports.calibration_json(record, unit))
+    stem = UNSAFE_IN_FILENAME.sub("_", f"{serial}-v{version}")
+    if export_format == "csv":
+        text, filename = exports.calibration_csv(record, unit), f"{stem}.csv"
+    else:
+        text, filename = exports.calibration_c_header(record, unit), f"{stem}.h"
+    disposition = {"Content-Disposition": f'attachment; filename="{filename}"'}
+    return Response(text, media_type=EXPORT_TYPES[export_format], headers=disposition)

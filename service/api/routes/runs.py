@@ -1,0 +1,206 @@
+"""Runs: start, list, follow (views and Server-Sent Events), pause, resume, abort."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+from collections.abc import AsyncIterator
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+
+from service.api import API_PREFIX, EngineDep
+from service.api.auth import StationKey, TechnicianKey, note_audit
+from service.api.models import ROW_ID_MAX, RunStatus, RunView, StartRun, WindowView
+from service.api.problems import problem_responses
+from service.engine import Event, RunEngine, StartRequest
+from service.runner import SlotRequest
+from service.store.store import TERMINAL_STATUSES
+
+router = APIRouter(prefix=API_PREFIX, tags=["runs"])
+
+RunId = Annotated[int, Path(ge=1, le=ROW_ID_MAX, description="Run id.")]
+TERMINAL_CHECK_S = 1.0  # how often a run's stream looks for a terminal state between events
+
+
+def event_message(event: Event) -> ServerSentEvent:
+    """An engine event on the wire: id, kind as the event name, run id and time in the data."""
+    return ServerSentEvent(
+        id=None if event.id is None else str(event.id),
+        event=event.kind,
+        data={"run_id": event.run_id, "at": event.at, **event.data},
+    )
+
+
+def state_message(view: dict[str, Any]) -> ServerSentEvent:
+    return ServerSentEvent(event="state", data=RunView.model_validate(view).model_dump(mode="json"))
+
+
+@router.post(
+    "/runs",
+    status_code=201,
+    response_model=RunView,
+    responses={
+        200: {"model": RunView, "description": "An idempotent retry: the run it started."},
+        **problem_responses(401, 403, 409, 422),
+    },
+)
+async def start_run(
+    body: StartRun,
+    request: Request,
+    response: Response,
+    engine: EngineDep,
+    principal: StationKey,
+    idempotency_key: Annotated[
+        str | None,
+        Header(
+            alias="Idempotency-Key",
+            min_length=1,
+            max_length=128,
+            description="A retry with the same key and body returns the same run.",
+        ),
+    ] = None,
+) -> dict[str, Any]:
+    """Start a run on the table (409 while another run holds it)."""
+    start = StartRequest(
+        slots=[SlotRequest(s.slot, s.serial, body.lot, body.part) for s in body.slots],
+        profiles=list(body.profiles),
+        lot=body.lot,
+        part=body.part,
+    )
+    view, created = await engine.start_run(start, principal.name, idempotency_key)
+    note_audit(request, run_id=view["id"])
+    response.status_code = 201 if created else 200
+    response.headers["Location"] = request.url_for("get_run", run_id=view["id"]).path
+    return view
+
+
+@router.get("/runs", response_model=list[RunView], responses=problem_responses(401, 403, 422))
+async def list_runs(
+    engine: EngineDep,
+    _: StationKey,
+    status: RunStatus | None = None,
+    lot: Annotated[str | None, Query(max_length=64)] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> list[dict[str, Any]]:
+    """Runs, newest first."""
+    return engine.list_runs(status, lot, limit)
+
+
+@router.get(
+    "/runs/{run_id}", response_model=RunView, responses=problem_responses(401, 403, 404, 422)
+)
+async def get_run(run_id: RunId, engine: EngineDep, _: StationKey) -> dict[str, Any]:
+    """A run's state, step, progress, ETA and per-slot status."""
+    return engine.describe_run(run_id)
+
+
+@router.get(
+    "/runs/{run_id}/windows",
+    response_model=list[WindowView],
+    responses=problem_responses(401, 403, 404, 422),
+)
+async def list_windows(run_id: RunId, engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
+    """The run's committed windows, every slot."""
+    engine.describe_run(run_id)
+    return [dataclasses.asdict(window) for window in engine.store.windows(run_id)]
+
+
+COMMAND_RESPONSES = problem_responses(401, 403, 404, 409, 422)
+
+
+@router.post("/runs/{run_id}/pause", response_model=RunView, responses=COMMAND_RESPONSES)
+async def pause_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> dict[str, Any]:
+    """Pause at the next window boundary."""
+    return await engine.pause(run_id, principal.name)
+
+
+@router.post("/runs/{run_id}/resume", response_model=RunView, responses=COMMAND_RESPONSES)
+async def resume_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> dict[str, Any]:
+    """Continue a paused or interrupted run from its last committed window."""
+    return await engine.resume(run_id, principal.name)
+
+
+@router.post("/runs/{run_id}/abort", response_model=RunView, responses=COMMAND_RESPONSES)
+async def abort_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> dict[str, Any]:
+    """Abort: the table is brought to a safe stop."""
+    return await engine.abort(run_id, principal.name)
+
+
+async def known_run(run_id: RunId, engine: EngineDep) -> int:
+    """404 before a stream starts when the run does not exist."""
+    engine.describe_run(run_id)
+    return run_id
+
+
+def released(engine: RunEngine, run_id: int) -> bool:
+    """The engine no longer holds the run: its last events (calibrations) are out."""
+    held: int | None = engine.health()["run_id"]
+    return held != run_id
+
+
+async def next_event(pending: asyncio.Queue[Event]) -> Event | None:
+    """The next event, or None after ``TERMINAL_CHECK_S`` without one."""
+    try:
+        async with asyncio.timeout(TERMINAL_CHECK_S):
+            return await pending.get()
+    except TimeoutError:
+        return None
+
+
+async def run_stream(engine: RunEngine, run_id: int) -> AsyncIterator[ServerSentEvent]:
+    """The run's state, its events, and its state again once it is over.
+
+    The run is read again only on its state events (not on every window or
+    progress event: the drivers share this event loop) and when the stream
+    has been quiet for ``TERMINAL_CHECK_S``, since the run's last event and
+    its terminal status may reach the store in either order.
+    """
+    async with engine.subscribe() as events:
+        view = engine.describe_run(run_id)
+        yield state_message(view)
+        pending = asyncio.Queue[Event]()
+
+        async def forward() -> None:
+            async for event in events:
+                if event.run_id == run_id:
+                    await pending.put(event)
+
+        forwarder = asyncio.create_task(forward())
+        try:
+            terminal = view["status"] in TERMINAL_STATUSES
+            while not (terminal and released(engine, run_id)):
+                event = await next_event(pending)
+                if event is None:
+                    terminal = engine.describe_run(run_id)["status"] in TERMINAL_STATUSES
+                    continue
+                yield event_message(event)
+                if event.kind == "state":
+                    terminal = event.data["status"] in TERMINAL_STATUSES
+            while not pending.empty():
+                yield event_message(pending.get_nowait())
+            yield state_message(engine.describe_run(run_id))
+        finally:
+            forwarder.cancel()
+
+
+@router.get(
+    "/runs/{run_id}/events",
+    response_class=EventSourceResponse,
+    responses=problem_responses(401, 403, 404, 422),
+)
+async def run_events(
+    engine: EngineDep, _: StationKey, run_id: Annotated[int, Depends(known_run)]
+) -> AsyncIterator[ServerSentEvent]:
+    """Server-Sent Events of one run: ``state`` first, then its events; ends when it ends."""
+    async for message in run_stream(engine, run_id):
+        yield message
+
+
+@router.get("/events", response_class=EventSourceResponse, responses=problem_responses(401, 403))
+async def all_events(engine: EngineDep, _: StationKey) -> AsyncIterator[ServerSentEvent]:
+    """Server-Sent Events of the whole station; never ends (keep-alive comments between)."""
+    async with engine.subscribe() as events:
+        async for event in events:
+            yield event_message(event)

@@ -1,0 +1,157 @@
+"""``turncal serve``: the station service on uvicorn, for the life of the process.
+
+With no station file it serves the simulated bench: ``turncal sim`` as a child
+process (ACL turntable, an Xsens unit in slot 1 and a VectorNav unit in slot 2
+on loopback TCP, serials ``SIM_SERIALS``), reached through the production drivers.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager, nullcontext
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import uvicorn
+from fastapi import FastAPI
+
+from service.api.app import create_app
+from service.connections import apply_overrides, build_drivers
+from service.demo import SimulatorProcess, demo_station
+from service.engine import RunEngine
+from service.runner import SlotRequest
+from service.simulate import sim_serials
+from service.station import StationConfig, load_station
+from service.store import Store
+
+SIM_SERIALS = {1: "0000A001", 2: "0000A002"}  # fixed, so that the README's example can name them
+DEFAULT_SIM_SPEED = 100.0
+
+
+class ServeError(RuntimeError):
+    """The service could not start listening."""
+
+
+@contextmanager
+def simulated_bench(speed: float = DEFAULT_SIM_SPEED) -> Iterator[StationConfig]:
+    """Run ``turncal sim`` for the demo station; yields the station pointed at it."""
+    requests = [SlotRequest(slot, serial) for slot, serial in SIM_SERIALS.items()]
+    with tempfile.TemporaryDirectory(prefix="turncal-serve-") as folder:
+        station_file = Path(folder) / "station.toml"
+        station_file.write_text(demo_station(speed, requests), encoding="utf-8")
+        simulator = SimulatorProcess(station_file, Path(folder) / "truth.json")
+        try:
+            where = simulator.where
+            imus = [f"{slot}={target}" for slot, target in where["imu"].items()]
+            yield apply_overrides(load_station(station_file), where["turntable"], imus)
+        finally:
+            simulator.stop()
+
+
+def build_engine(
+    station: StationConfig,
+    store: Store,
+    raw_dir: Path | None = None,
+    parts_dir: Path | None = None,
+) -> RunEngine:
+    """The engine owning drivers for every slot of the station (not yet opened)."""
+    drivers = build_drivers(station, sim_serials(station))
+    return RunEngine(station, store, drivers, raw_dir=raw_dir, parts_dir=parts_dir)
+
+
+def base_url(server: uvicorn.Server) -> str:
+    """``http://HOST:PORT`` of the first socket the server listens on."""
+    host, port = server.servers[0].sockets[0].getsockname()[:2]
+    shown = f"[{host}]" if ":" in host else host
+    return f"http://{shown}:{port}"
+
+
+class Service:
+    """The app on a uvicorn server; ``run`` serves until ``stop`` or SIGTERM/SIGINT.
+
+    Port 0 takes a free port; ``url`` is set once the server listens.
+    """
+
+    def __init__(self, app: FastAPI, host: str = "127.0.0.1", port: int = 8000) -> None:
+        self.app = app
+        config = uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on")
+        self.server = uvicorn.Server(config)
+        self.url = ""
+
+    async def run(self, on_ready: Callable[[dict[str, Any]], None]) -> None:
+        """Serve; once listening, ``on_ready`` gets the ready line (url, station, interrupted)."""
+        serving = asyncio.create_task(self.server.serve())
+        while not self.server.started:  # uvicorn has no listening callback
+            if serving.done():
+                await serving
+                raise ServeError("the service stopped before it was listening")
+            await asyncio.sleep(0.02)
+        self.url = base_url(self.server)
+        engine: RunEngine = self.app.state.engine
+        on_ready(
+            {
+                "url": self.url,
+                "station": engine.station.name,
+                "interrupted": list(self.app.state.interrupted),
+            }
+        )
+        await serving
+
+    def stop(self) -> None:
+        """Ask the server to shut down (from any thread); the engine closes on the way out."""
+        self.server.should_exit = True
+
+
+def print_ready(line: dict[str, Any]) -> None:
+    print(json.dumps(line), flush=True)
+
+
+def exit_on_sigterm() -> None:
+    """Make SIGTERM raise SystemExit, so that clean-up (the simulator child) runs.
+
+    uvicorn catches SIGTERM for a graceful shutdown, then raises it again
+    with the handler it found: the default one would end the process at once.
+    """
+
+    def leave(signum: int, frame: FrameType | None) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, leave)
+
+
+def station_bench(
+    config: Path | None, speed: float | None, turntable: str | None, imus: Sequence[str]
+) -> AbstractContextManager[StationConfig]:
+    """The station file's bench with any ``DRIVER+URL`` overrides, or the simulated one.
+
+    ``speed`` is the simulated bench's speed-up (default 100), only without a station file.
+    """
+    if config is None:
+        if turntable or imus:
+            raise ValueError("--turntable and --imu override a station file: give --config too")
+        return simulated_bench(DEFAULT_SIM_SPEED if speed is None else speed)
+    if speed is not None:
+        raise ValueError("--speed: only for the simulated bench (without --config)")
+    return nullcontext(apply_overrides(load_station(config), turntable, imus))
+
+
+def serve(
+    store: Store,
+    raw_dir: Path | None,
+    config: Path | None,
+    host: str,
+    port: int,
+    speed: float | None = None,
+    turntable: str | None = None,
+    imus: Sequence[str] = (),
+) -> None:
+    """``turncal serve``: print the ready line, serve until SIGTERM or SIGINT."""
+    exit_on_sigterm()
+    with station_bench(config, speed, turntable, imus) as station:
+        app = create_app(build_engine(station, store, raw_dir))
+        asyncio.run(Service(app, host, port).run(print_ready))

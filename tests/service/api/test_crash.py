@@ -1,0 +1,132 @@
+"""The service killed with SIGKILL in the middle of a run, restarted, and the run resumed.
+
+``turncal sim`` and ``turncal serve`` are separate processes, as on a station
+PC; the service is killed without any chance to clean up. After the restart
+the run is found interrupted, resumes after its last committed window (the
+table re-positioned first) and completes; no committed window is lost or
+changed, and the calibration is within 4 sigma of the simulator's truth.
+"""
+
+from __future__ import annotations
+
+import json
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from service.access import issue_key
+from service.demo import SimulatorProcess, demo_station
+from service.runner import SlotRequest
+from service.simulated import file_truths
+from service.store import Store
+
+SPEED = 50.0
+SERIALS = {1: "0000C001", 2: "0000C002"}
+PROFILES = ["accel-24", "gyro-quick"]
+KILL_AFTER_WINDOWS = 8  # per slot: well into the accelerometer profile
+TIMEOUT_S = 180.0
+
+
+@contextmanager
+def serve(
+    station: Path, db: Path, where: dict[str, Any]
+) -> Iterator[tuple[subprocess.Popen[str], dict[str, Any]]]:
+    """``turncal serve`` for the station, pointed at the running simulator."""
+    command = [sys.executable, "-m", "service.cli", "serve", "--config", str(station)]
+    command += ["--db", str(db), "--port", "0", "--turntable", where["turntable"]]
+    for slot, target in where["imu"].items():
+        command += ["--imu", f"{slot}={target}"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    assert process.stdout is not None
+    ready, _, _ = select.select([process.stdout], [], [], 60.0)
+    line = process.stdout.readline() if ready else ""
+    if not line:
+        process.kill()
+        raise AssertionError("turncal serve did not print its ready line within 60 s")
+    try:
+        yield process, json.loads(line)
+    finally:
+        if process.poll() is None:
+            process.terminate()
+            process.wait(60)
+
+
+def _bearer(key: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {key}"}
+
+
+def wait_for(client: httpx.Client, run_id: int, done: Any) -> dict[str, Any]:
+    deadline = time.monotonic() + TIMEOUT_S
+    while time.monotonic() < deadline:
+        view: dict[str, Any] = client.get(f"/api/v1/runs/{run_id}").json()
+        if done(view):
+            return view
+        time.sleep(0.2)
+    raise AssertionError(f"run {run_id} did not get there within {TIMEOUT_S} s: {view}")
+
+
+def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Path) -> None:
+    requests = [SlotRequest(slot, serial) for slot, serial in SERIALS.items()]
+    station = tmp_path / "station.toml"
+    station.write_text(demo_station(SPEED, requests), encoding="utf-8")
+    db = tmp_path / "turncal.sqlite"
+    with Store.open(db) as store:
+        station_key = issue_key(store, "station", "line")[1]
+        technician_key = issue_key(store, "technician", "tech")[1]
+    simulator = SimulatorProcess(station, tmp_path / "truth.json")
+    try:
+        body = {
+            "slots": [{"slot": slot, "serial": serial} for slot, serial in SERIALS.items()],
+            "lot": "CRASH-1",
+            "part": "SIM-IMU",
+            "profiles": PROFILES,
+        }
+        with serve(station, db, simulator.where) as (process, ready):
+            with httpx.Client(base_url=ready["url"], headers=_bearer(station_key)) as line:
+                run_id = line.post("/api/v1/runs", json=body).raise_for_status().json()["id"]
+                wait_for(
+                    line,
+                    run_id,
+                    lambda v: min(s["windows"] for s in v["slots"]) >= KILL_AFTER_WINDOWS,
+                )
+            process.send_signal(signal.SIGKILL)
+            process.wait(30)
+        with Store.open(db) as store:
+            before = store.windows(run_id)
+            assert store.run(run_id)["status"] == "running"
+        with serve(station, db, simulator.where) as (process, ready):
+            assert ready["interrupted"] == [run_id]
+            with httpx.Client(base_url=ready["url"], headers=_bearer(technician_key)) as tech:
+                assert tech.get(f"/api/v1/runs/{run_id}").json()["status"] == "interrupted"
+                tech.post(f"/api/v1/runs/{run_id}/resume").raise_for_status()
+                final = wait_for(
+                    tech, run_id, lambda v: v["status"] in ("completed", "failed", "aborted")
+                )
+        assert final["status"] == "completed", final
+    finally:
+        truth = simulator.stop()
+    with Store.open(db) as store:
+        after = store.windows(run_id)
+        assert after[: len(before)] == before  # nothing lost, nothing rewritten
+        for slot in SERIALS:
+            sequences = [w.sequence for w in after if w.slot == slot]
+            assert sequences == list(range(len(sequences))), sequences
+        assert len(after) > len(before)
+        truths = file_truths(truth, store, run_id)
+        for slot, serial in SERIALS.items():
+            record = store.calibration(serial)
+            assert record.run_id == run_id
+            errors = {
+                name: (value.estimate - truths[slot][name]) / value.sigma
+                for name, value in record.params.items()
+            }
+            worst = max(errors, key=lambda name: abs(errors[name]))
+            assert abs(errors[worst]) < 4.0, (slot, worst, errors[worst])

@@ -24,6 +24,7 @@ bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_demo.py
 	$(BIN)/python bench/bench_mtdata2.py
 	$(BIN)/python bench/bench_can_imu.py
+	$(BIN)/python bench/bench_api.py
 
 clean:
 	rm -rf $(VENV)

@@ -4,7 +4,8 @@ Starts ``turncal serve`` on the simulated bench (its own ``turncal sim``
 child), creates a station key, starts a run, and asks for the run's status at
 a fixed rate (open loop: a request every 1/rate s, whether or not the last
 one has answered) while the run ingests IMU samples. Prints the p50 and p99
-latency of ``GET /api/v1/runs/{id}``, and the same with the table idle.
+latency of ``GET /api/v1/runs/{id}``, and of ``GET /api/v1/turntable`` before
+the run (idle service). The run is left to the service's shutdown.
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ def describe(label: str, latencies: list[float]) -> str:
 async def measure(base: str, key: str, rate_hz: float, duration_s: float) -> None:
     headers = {"Authorization": f"Bearer {key}"}
     async with httpx.AsyncClient(base_url=base, headers=headers, timeout=10.0) as client:
+        idle = await hammer(client, "/api/v1/turntable", rate_hz, duration_s)
         body = {
             "slots": [{"slot": n + 1, "serial": s} for n, s in enumerate(SERIALS)],
             "lot": "BENCH",
@@ -96,13 +98,9 @@ async def measure(base: str, key: str, rate_hz: float, duration_s: float) -> Non
             f"run {run_id} was {status['status']} at step {status['progress']['step']}"
             f"/{status['progress']['steps']} when the busy sample ended"
         )
-        while status["status"] not in ("completed", "failed", "aborted"):
-            await asyncio.sleep(1.0)
-            status = (await client.get(f"/api/v1/runs/{run_id}")).json()
-        idle = await hammer(client, f"/api/v1/runs/{run_id}", rate_hz, duration_s)
-    print(f"GET /api/v1/runs/{{id}} at {rate_hz:g} requests/s for {duration_s:g} s each")
-    print(describe("while a run ingests", busy))
-    print(describe("table idle (run finished)", idle))
+    print(f"{rate_hz:g} requests/s for {duration_s:g} s each")
+    print(describe("GET /runs/{id}, run ingesting", busy))
+    print(describe("GET /turntable, before it", idle))
 
 
 def main() -> None:

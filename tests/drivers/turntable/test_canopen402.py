@@ -197,7 +197,9 @@ def test_over_the_hub_across_threads() -> None:
                 assert reading.position_deg == pytest.approx((90.0, 45.0, 180.0), abs=1e-3)
                 await table.run_at([5.0, 0.0, -7.5])
                 await settle(table)
-                assert (await table.read_axes()).rate_deg_s == (5.0, 0.0, -7.5)
+                # velocity actual is whole counts/s sampled at a SYNC: one count of slack
+                rates = (await table.read_axes()).rate_deg_s
+                assert rates == pytest.approx((5.0, 0.0, -7.5), abs=1.0 / min(CPD))
                 await table.safe_stop()
             finally:
                 await table.close()

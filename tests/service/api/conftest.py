@@ -77,7 +77,7 @@ def running_service(station: StationConfig, folder: Path) -> Iterator[LiveServic
         raise failures[0]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveService]:
     folder = tmp_path_factory.mktemp("service")
     with simulated_bench(SPEED) as station, running_service(station, folder) as service:
@@ -143,7 +143,7 @@ def run_to_end(client: httpx.Client, body: dict[str, Any]) -> dict[str, Any]:
     return last.data
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def completed_run(live: LiveService) -> dict[str, Any]:
     """A run of both simulated units started by a station key, completed."""
     with live.client("station") as client:

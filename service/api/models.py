@@ -11,21 +11,11 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from service.access import Role
+from service.store.store import RunStatus
 
 SERIAL_PATTERN = r"^[0-9A-Za-z_-]{1,32}$"
 ROW_ID_MAX = 2**63 - 1  # ids and versions are 64-bit database integers
 
-RunStatus = Literal[
-    "queued",
-    "running",
-    "pausing",
-    "paused",
-    "aborting",
-    "aborted",
-    "completed",
-    "failed",
-    "interrupted",
-]
 # Three values per axis (x, y, z or outer, middle, inner); lists, not tuples, so that the
 # OpenAPI document says "array of 3" without prefixItems, which not every tool reads.
 Triple = Annotated[list[float], Field(min_length=3, max_length=3)]

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal, get_args
 
 from sqlalchemy import Engine, func, insert, select, update
 from sqlalchemy.engine import URL, Connection, make_url
@@ -43,7 +43,7 @@ from service.store.schema import (
     windows,
 )
 
-RUN_STATUSES = (
+RunStatus = Literal[
     "queued",
     "running",
     "pausing",
@@ -53,7 +53,8 @@ RUN_STATUSES = (
     "completed",
     "failed",
     "interrupted",
-)
+]
+RUN_STATUSES: tuple[RunStatus, ...] = get_args(RunStatus)
 ACTIVE_STATUSES = ("queued", "running", "pausing", "paused", "aborting")
 TERMINAL_STATUSES = ("aborted", "completed", "failed", "interrupted")
 

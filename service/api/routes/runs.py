@@ -12,11 +12,11 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from service.api import API_PREFIX, EngineDep
 from service.api.auth import StationKey, TechnicianKey, note_audit
-from service.api.models import ROW_ID_MAX, RunStatus, RunView, StartRun, WindowView
+from service.api.models import ROW_ID_MAX, RunView, StartRun, WindowView
 from service.api.problems import problem_responses
 from service.engine import Event, RunEngine, StartRequest
 from service.runner import SlotRequest
-from service.store.store import TERMINAL_STATUSES
+from service.store.store import TERMINAL_STATUSES, RunStatus
 
 router = APIRouter(prefix=API_PREFIX, tags=["runs"])
 

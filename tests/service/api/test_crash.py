@@ -129,4 +129,5 @@ def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Pat
                 for name, value in record.params.items()
             }
             worst = max(errors, key=lambda name: abs(errors[name]))
+            print(f"slot {slot}: worst {worst} {errors[worst]:+.2f} sigma")
             assert abs(errors[worst]) < 4.0, (slot, worst, errors[worst])

@@ -3,7 +3,7 @@ VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench clean chromium
 
 $(BIN)/turncal: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,7 +14,14 @@ $(BIN)/turncal: pyproject.toml
 demo: $(BIN)/turncal
 	$(BIN)/turncal demo --db $(VENV)/demo.sqlite
 
-test: $(BIN)/turncal
+# Debian's Chromium for the dashboard's browser tests (tests/web), installed when missing.
+chromium:
+	@command -v chromium >/dev/null || { \
+	  sudo=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); export DEBIAN_FRONTEND=noninteractive; \
+	  $$sudo apt-get install -y -q chromium \
+	  || { $$sudo apt-get update -q && $$sudo apt-get install -y -q chromium; }; }
+
+test: $(BIN)/turncal chromium
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy

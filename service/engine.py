@@ -422,6 +422,7 @@ class RunEngine:
                     "step": record.step_index,
                     "kind": record.kind,
                     "sample_count": record.sample_count,
+                    "duration_s": record.duration_s,
                     "rejected_frames": record.rejected_frames,
                     "lost_samples": record.lost_samples,
                 },

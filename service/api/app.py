@@ -1,29 +1,34 @@
-"""The FastAPI application of the station service: routers, errors, audit, metrics."""
+"""The FastAPI application of the station service: routers, errors, audit, metrics, dashboard."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
 
 from service.api.auth import AuditMiddleware
 from service.api.metrics import HttpMetrics, MetricsMiddleware
 from service.api.models import Problem
 from service.api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
-from service.api.routes import calibrations, keys, runs, system, turntable, units
+from service.api.routes import calibrations, keys, lots, runs, system, turntable, units
 from service.engine import RunEngine
 
 ROUTERS = (
     runs.router,
     units.router,
     calibrations.router,
+    lots.router,
     turntable.router,
     keys.router,
     system.router,
     system.metrics_router,
 )
+WEB_DIR = Path(__file__).resolve().parents[2] / "web"  # the dashboard's static files
 PROBLEM_CONTENT = {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}
 DESCRIPTION = """\
 Calibration runs on a 3-axis turntable for the production line. Every route but
@@ -31,6 +36,8 @@ Calibration runs on a 3-axis turntable for the production line. Every route but
 `turncal keys create --role station|technician|admin`); every error is an RFC 9457
 problem (`application/problem+json`).
 """
+
+log = logging.getLogger(__name__)
 
 
 class StationApi(FastAPI):
@@ -56,9 +63,22 @@ class StationApi(FastAPI):
         return super().openapi()
 
 
-def create_app(engine: RunEngine) -> FastAPI:
+def mount_dashboard(app: FastAPI, web_dir: Path) -> None:
+    """Serve ``web_dir`` at ``/`` (``index.html`` for directories) behind every other route.
+
+    The files are public page code and need no key; a missing directory is
+    skipped with a warning, so the API still serves.
+    """
+    if not web_dir.is_dir():
+        log.warning("no dashboard: %s is not a directory", web_dir)
+        return
+    app.mount("/", StaticFiles(directory=web_dir, html=True), name="dashboard")
+
+
+def create_app(engine: RunEngine, web_dir: Path | None = None) -> FastAPI:
     """The app serving ``engine`` (one app per engine: its metrics join the engine's registry).
 
+    ``web_dir`` is the dashboard's directory (default: the packaged ``web/``).
     The app's lifespan opens the engine and closes it at shutdown;
     ``app.state.interrupted`` holds the runs found interrupted when it opened.
     """
@@ -81,6 +101,7 @@ def create_app(engine: RunEngine) -> FastAPI:
     app.state.interrupted = []
     for router in ROUTERS:  # each carries its full paths, the metrics' route templates
         app.include_router(router)
+    mount_dashboard(app, WEB_DIR if web_dir is None else web_dir)  # last: it takes any path
     install_problem_handlers(app)
     app.add_middleware(AuditMiddleware, store=engine.store)
     app.add_middleware(MetricsMiddleware, metrics=HttpMetrics(engine.registry))

@@ -223,6 +223,73 @@ class CalibrationView(BaseModel):
     window_ids: list[int]
 
 
+class ResidualEntry(BaseModel):
+    """One window's error per axis before and after the calibration, in report units."""
+
+    window_id: int | None
+    sequence: int
+    profile: str
+    step: int
+    kind: Literal["static", "rate"]
+    start_position_deg: Triple
+    mean_rate_deg_s: Triple
+    before: Triple = Field(description="measured - reference.")
+    after: Triple = Field(description="K^-1 (measured - b) - reference; bias drift not applied.")
+    sigma: Triple = Field(description="1-sigma the solver weighed the window with.")
+
+
+class ResidualSummary(BaseModel):
+    """Per-axis RMS over a triad's windows (null when the triad used none)."""
+
+    rms_before: Triple | None
+    rms_after: Triple | None
+
+
+class ResidualUnits(BaseModel):
+    accel: str = Field(description="mg.")
+    gyro: str = Field(description="deg/h.")
+
+
+class ResidualSummaries(BaseModel):
+    accel: ResidualSummary
+    gyro: ResidualSummary
+
+
+class CalibrationResiduals(BaseModel):
+    """Errors per window before/after a calibration: accel static windows, gyro all windows."""
+
+    serial: str
+    version: int
+    run_id: int
+    units: ResidualUnits
+    accel: list[ResidualEntry]
+    gyro: list[ResidualEntry]
+    summary: ResidualSummaries
+
+
+class LotSummary(BaseModel):
+    """Counts over a lot's units; passed/failed from each unit's newest version."""
+
+    lot: str
+    part: str = Field(description="The lot's part number (several: sorted, comma-separated).")
+    units: int
+    calibrated: int = Field(description="Units with an active calibration.")
+    passed: int
+    failed: int
+    pending_approval: int = Field(description="Active calibrations not yet approved.")
+
+
+class LotUnit(BaseModel):
+    serial: str
+    part: str
+    active_version: int | None
+    latest_version: int | None
+    passed: bool | None = Field(description="Verdict of the newest version.")
+    approval: Literal["pending", "approved", "revoked"] | None = Field(
+        description="Review state of the active version (null: none is active)."
+    )
+
+
 class TableState(BaseModel):
     """The turntable as last seen: by the running run, or by the monitor between runs."""
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, get_args
 
-from sqlalchemy import Engine, func, insert, select, update
+from sqlalchemy import Engine, and_, func, insert, select, update
 from sqlalchemy.engine import URL, Connection, make_url
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -21,7 +21,7 @@ from service.store.access import AccessTables
 from service.store.base import PASSWORD_IN_URL, StoreError, reason
 from service.store.journal import JournalTables
 from service.store.migrations import SchemaVersionError, schema_version, upgrade
-from service.store.reviews import ReviewTables
+from service.store.reviews import ReviewTables, approval
 from service.store.rows import (
     activate,
     calibration_from_row,
@@ -33,6 +33,7 @@ from service.store.rows import (
 from service.store.schema import (
     active_calibrations,
     begin_write,
+    calibration_reviews,
     calibrations,
     create_store_engine,
     idempotency_keys,
@@ -130,6 +131,56 @@ class Store(AccessTables, JournalTables, ReviewTables):
             query = query.where(units.c.lot == lot)
         with self._read("list units") as conn:
             return [dict(row) for row in conn.execute(query).mappings()]
+
+    def unit_summaries(self, lot: str | None = None) -> list[dict[str, Any]]:
+        """Units (all, or one lot's) by serial with their calibration state, in two queries.
+
+        Each: serial, part, lot, ``active_version``, ``latest_version``, ``passed``
+        (the newest version's verdict) and ``approval`` (of the active version).
+        """
+        active, latest = calibrations.alias("active"), calibrations.alias("latest")
+        newest = (
+            select(calibrations.c.serial, func.max(calibrations.c.version).label("version"))
+            .group_by(calibrations.c.serial)
+            .subquery()
+        )
+        query = (
+            select(
+                units.c.serial,
+                units.c.part,
+                units.c.lot,
+                active.c.version.label("active_version"),
+                latest.c.version.label("latest_version"),
+                latest.c.passed,
+            )
+            .outerjoin(active_calibrations, active_calibrations.c.serial == units.c.serial)
+            .outerjoin(active, active.c.id == active_calibrations.c.calibration_id)
+            .outerjoin(newest, newest.c.serial == units.c.serial)
+            .outerjoin(
+                latest,
+                and_(latest.c.serial == units.c.serial, latest.c.version == newest.c.version),
+            )
+            .order_by(units.c.serial)
+        )
+        reviews = (
+            select(calibrations.c.serial, calibrations.c.version, calibration_reviews.c.action)
+            .join(calibrations, calibrations.c.id == calibration_reviews.c.calibration_id)
+            .join(units, units.c.serial == calibrations.c.serial)
+            .order_by(calibration_reviews.c.id)
+        )
+        if lot is not None:
+            query, reviews = query.where(units.c.lot == lot), reviews.where(units.c.lot == lot)
+        with self._read("summarise units") as conn:
+            found = [dict(row) for row in conn.execute(query).mappings()]
+            reviewed: dict[str, list[dict[str, Any]]] = {}
+            for review in conn.execute(reviews).mappings():
+                reviewed.setdefault(review["serial"], []).append(dict(review))
+        for unit in found:
+            unit["passed"] = None if unit["passed"] is None else bool(unit["passed"])
+            version = unit["active_version"]
+            own = reviewed.get(unit["serial"], [])
+            unit["approval"] = None if version is None else approval(own, version)
+        return found
 
     # -- runs ----------------------------------------------------------------
 

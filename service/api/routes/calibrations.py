@@ -11,10 +11,17 @@ from fastapi.responses import JSONResponse, Response
 from service import exports
 from service.api import API_PREFIX, EngineDep
 from service.api.auth import StationKey, TechnicianKey
-from service.api.models import ROW_ID_MAX, Approval, CalibrationView, Revocation
+from service.api.models import (
+    ROW_ID_MAX,
+    Approval,
+    CalibrationResiduals,
+    CalibrationView,
+    Revocation,
+)
 from service.api.problems import problem_responses
 from service.api.routes.units import Serial, known_unit
 from service.records import CalibrationRecord, ParameterEstimate
+from service.residuals import calibration_residuals
 from service.store import Store
 from service.store.reviews import approval
 from service.units import report_scale, report_value
@@ -93,6 +100,21 @@ def get_calibration(
 ) -> dict[str, Any]:
     """One calibration version."""
     return calibration_view(engine.store, engine.store.calibration(serial, version))
+
+
+@router.get(
+    "/units/{serial}/calibrations/{version}/residuals",
+    response_model=CalibrationResiduals,
+    responses=READ_RESPONSES,
+)
+def get_residuals(
+    serial: Serial, version: Version, engine: EngineDep, _: StationKey
+) -> dict[str, Any]:
+    """Each window's error before and after this version (accel mg, gyro deg/h)."""
+    record = engine.store.calibration(serial, version)
+    used = set(record.window_ids)
+    windows = [window for window in engine.store.windows(record.run_id) if window.id in used]
+    return calibration_residuals(record, windows)
 
 
 @router.post(

@@ -216,6 +216,8 @@ class Sequencer:
                 for s, (start, _) in targets.items()
             ]
             if len(targets) == len(self.slots) and min(fractions) >= 1.0:
+                if (await self._status()).interlock_fault:  # however few polls the window had
+                    raise InterlockFault("interlock fault during a window")
                 break
             fraction = float(np.clip(min(fractions, default=0.0), 0.0, 1.0))
             self._progress(

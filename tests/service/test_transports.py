@@ -16,7 +16,7 @@ import pytest
 
 from tests.service.wire_helpers import Simulator, calibrate, normalised_errors, worst
 
-SPEED = 100.0
+SPEED = 50.0  # the per-axis exchange and host delays scale with it; 100x was load-sensitive
 STATION = f"""
 name = "transport-test"
 [site]

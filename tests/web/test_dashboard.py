@@ -5,6 +5,7 @@ Each test asserts on what a technician sees (visible text), and saves a screensh
 
 from __future__ import annotations
 
+import json
 import re
 
 import httpx
@@ -176,3 +177,53 @@ def test_a_station_key_sees_no_technician_buttons_and_is_refused(
             assert refused.status_code == 403, (path, refused.text)
     stop.click()
     expect(page.locator("#stop-status")).to_have_text("Stop sent")
+
+
+def test_two_versions_are_compared_exported_and_the_newer_revoked(
+    page: Page, dashboard: Dashboard
+) -> None:
+    completed_run_id(dashboard)
+    serial = SIM_SERIALS[2]
+    with client(dashboard, dashboard.station_key) as api:
+        run_to_end(api, start_body(lot="L-WEB"))  # a second version of every unit
+        versions = api.get(f"/api/v1/units/{serial}/calibrations").json()
+        exported = api.get(
+            f"/api/v1/units/{serial}/calibrations/2/export", params={"format": "json"}
+        ).json()
+    by_version = {v["version"]: v["params"] for v in versions}
+    assert {1, 2} <= set(by_version)
+    sign_in(page, dashboard.url, dashboard.technician_key)
+    page.goto(f"{dashboard.url}/#/units/{serial}")
+    differences = page.locator("main section").filter(has_text="Differences")
+    expect(differences).to_contain_text("v2 − v1")
+    name = "accel.b.x"
+    change = by_version[2][name]["report_estimate"] - by_version[1][name]["report_estimate"]
+    row = differences.locator("tr").filter(has_text=name).first
+    expect(row).to_contain_text(f"{change:.3f}")
+
+    newest = page.locator("table.history tbody tr").first
+    expect(newest).to_contain_text("v2")
+    with page.expect_download() as download:
+        newest.get_by_role("button", name="JSON").click()
+    saved = download.value.path()
+    assert saved is not None
+    assert json.loads(saved.read_text(encoding="utf-8")) == exported
+
+    newest.locator("button[data-action=revoke]").click()
+    newest.get_by_label("revoke reason").fill("fixture loose")
+    newest.get_by_role("button", name="Confirm revoke").click()
+    newest = page.locator("table.history tbody tr").first
+    expect(newest.locator(".approval")).to_have_text("revoked")
+    expect(newest).to_contain_text("revoked by tina-technician: fixture loose")
+    expect(page.locator("main")).to_contain_text("active version 1")
+
+
+def test_every_page_fits_a_tablet(page: Page, dashboard: Dashboard) -> None:
+    completed_run_id(dashboard)
+    sign_in(page, dashboard.url, dashboard.technician_key)
+    page.set_viewport_size(TABLET)
+    for route in ("#/station", f"#/units/{SIM_SERIALS[1]}", "#/lots"):
+        page.goto(f"{dashboard.url}/{route}")
+        expect(page.locator("main")).not_to_contain_text("Loading")
+        wide = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
+        assert wide <= 0, (route, wide)

@@ -36,7 +36,7 @@ export function renderStation(container, { canControl }) {
       h("section", { class: "card" }, h("h2", {}, "IMU links"), linksBox),
       h("section", { class: "card wide" }, h("h2", {}, "Current run"), runBox)),
   );
-  const state = { run: null, health: null, counts: {}, progress: null, etaAt: 0, message: null };
+  const state = { run: null, health: null, counts: {}, progress: null, etaAt: 0, message: null, view: null };
 
   function drawTable(t) {
     picture.update(t.position_deg);
@@ -69,19 +69,17 @@ export function renderStation(container, { canControl }) {
       fill(runBox, h("p", {}, "No run yet. Runs are started by the line (POST /api/v1/runs)."));
       return;
     }
-    const progress = state.progress ?? run.progress;
-    const eta = run.eta_s === null ? null : run.eta_s - (Date.now() - state.etaAt) / 1000;
-    const windowPercent = Math.round(100 * (progress.window_fraction ?? 0));
+    const stepLine = h("p", { class: "run-step", id: "run-step" });
+    const barFill = h("div", { class: "bar-fill" });
+    const meta = h("p", { class: "meta" });
+    state.view = { stepLine, barFill, meta };
     fill(runBox, 
       h("p", { class: "run-line" },
         h("a", { href: `#/runs/${run.id}` }, `Run ${run.id}`), " ",
         h("span", { id: "run-status" }, badge(run.status)), `  lot ${run.lot}, part ${run.part}`),
-      h("p", { class: "run-step", id: "run-step" },
-        `Step ${progress.step} of ${progress.steps}`, `  ${progress.profile ?? ""} ${progress.phase ?? ""}`,
-        ACTIVE.includes(run.status) ? `  ETA ${duration(eta)}` : ""),
-      h("div", { class: "bar", title: "window progress" },
-        h("div", { class: "bar-fill", style: `width: ${windowPercent}%` })),
-      h("p", { class: "meta" }, `window ${windowPercent}%, run ${Math.round(100 * (run.progress.fraction ?? 0))}% at the last update`),
+      stepLine,
+      h("div", { class: "bar", title: "window progress" }, barFill),
+      meta,
       table(["slot", "serial", "state", "windows", "calibration"], run.slots.map((s) => [
         String(s.slot), h("a", { href: `#/units/${encodeURIComponent(s.serial)}` }, s.serial),
         h("span", {}, badge(s.status), s.reason ? ` ${s.reason}` : ""), String(s.windows),
@@ -90,6 +88,23 @@ export function renderStation(container, { canControl }) {
       canControl ? runControls(run, (error) => { state.message = error; refreshRun(run.id); }) : null,
       state.message ? errorBox(state.message) : null,
     );
+    drawProgress();
+  }
+
+  /** Only the progress texts and bar: progress events come many times a second, and
+   * re-creating the buttons with them would swallow a click between press and release. */
+  function drawProgress() {
+    const run = state.run;
+    if (!run || !state.view) return;
+    const progress = state.progress ?? run.progress;
+    const eta = run.eta_s === null ? null : run.eta_s - (Date.now() - state.etaAt) / 1000;
+    const windowPercent = Math.round(100 * (progress.window_fraction ?? 0));
+    state.view.stepLine.textContent = `Step ${progress.step} of ${progress.steps}` +
+      `  ${progress.profile ?? ""} ${progress.phase ?? ""}` +
+      (ACTIVE.includes(run.status) ? `  ETA ${duration(eta)}` : "");
+    state.view.barFill.style.width = `${windowPercent}%`;
+    state.view.meta.textContent =
+      `window ${windowPercent}%, run ${Math.round(100 * (run.progress.fraction ?? 0))}% at the last update`;
   }
 
   let latestRefresh = 0; // a slower, older answer must not overwrite a newer one
@@ -142,7 +157,7 @@ export function renderStation(container, { canControl }) {
       if (state.run && runId < state.run.id) return; // a newer run is shown
       if (name === "progress") {
         state.progress = data;
-        drawRun();
+        drawProgress();
       } else if (name === "window") {
         addWindow(state.counts, data);
         drawLinks();

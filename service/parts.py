@@ -13,9 +13,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
 
-import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from service.profiles import read_yaml_mapping
 from service.records import CalibrationRecord
 from service.solver import AXIS_NAMES, parameter_names
 from service.units import report_scale, report_value
@@ -227,14 +227,7 @@ def load_part(part: str, parts_dir: Path | None = None) -> PartLimits:
     if not path.is_file():
         known = ", ".join(known_parts(folder)) or "none"
         raise PartError(f"{path}: unknown part {part!r} (no such file); known parts: {known}")
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise PartError(f"{path}: cannot read: {error.strerror or error}") from None
-    except yaml.YAMLError as error:
-        raise PartError(f"{path}: not valid YAML: {' '.join(str(error).split())}") from None
-    if not isinstance(data, dict):
-        raise PartError(f"{path}: top level must be a mapping (got {type(data).__name__})")
+    data = read_yaml_mapping(path, PartError)
     try:
         spec = _PartFile.model_validate(data)
     except ValidationError as error:

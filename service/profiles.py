@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -255,15 +255,20 @@ def load_profile(name_or_path: str | Path) -> Profile:
         raise ProfileError(
             f"unknown profile {text!r}; available: {', '.join(available_profiles())}"
         )
+    return parse_profile(read_yaml_mapping(path, ProfileError), str(path))
+
+
+def read_yaml_mapping(path: Path, error: type[Exception]) -> dict[str, Any]:
+    """The YAML mapping in ``path``; ``error`` (naming the file) if unreadable or not a mapping."""
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ProfileError(f"{path}: cannot read: {error.strerror or error}") from None
-    except yaml.YAMLError as error:
-        raise ProfileError(f"{path}: not valid YAML: {' '.join(str(error).split())}") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
     if not isinstance(data, dict):
-        raise ProfileError(f"{path}: top level must be a mapping (got {type(data).__name__})")
-    return parse_profile(data, str(path))
+        raise error(f"{path}: top level must be a mapping (got {type(data).__name__})")
+    return data
 
 
 # --- checks against the table --------------------------------------------------------------

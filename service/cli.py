@@ -135,7 +135,8 @@ def write_json(path: Path | None, payload: dict[str, Any]) -> None:
 def sigma_table(triad: str, sigma: dict[str, float]) -> Table:
     """Predicted 1-sigmas as a matrix: one row per output axis, bias then K columns."""
     bias_unit = report_scale(f"{triad}.b.x")[1]
-    table = Table(f"{triad} axis", f"bias ({bias_unit})", "K .x (ppm)", "K .y (ppm)", "K .z (ppm)")
+    table = Table(f"{triad} axis", f"bias ({bias_unit})", *(f"K .{column}" for column in "xyz"))
+    table.caption = "K: ppm on the diagonal, mrad off it"
     for row in "xyz":
         cells = [sigma[f"{triad}.b.{row}"], *(sigma[f"{triad}.K.{row}{col}"] for col in "xyz")]
         table.add_row(row, *(f"{value:.4g}" for value in cells))

@@ -2,7 +2,7 @@
 
 Rows come from the kinematics of the planned steps (never from nominal
 numbers); predicted window noise is ``density / sqrt(dwell)`` from the IMU's
-noise spec. Report units: accel bias mg, gyro bias deg/h, K ppm.
+noise spec. Report units: accel bias mg, gyro bias deg/h, K ppm (diagonal), mrad (off-diagonal).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from service.solver import (
     parameter_names,
 )
 from service.station import StationConfig
+from service.units import report_scale
 
 FloatArray = NDArray[np.float64]
 G_STANDARD = 9.80665
@@ -133,12 +134,12 @@ def _triad(triad: str, rows: list[Row], density: float, bias_drift: bool) -> Tri
     if rank == 4 and len(rows) > design.shape[1]:
         standard = np.sqrt(np.diag(parameter_covariance(design, dwell / density**2)))
         bias_sigma, K_sigmas = standard[0], standard[-3:]
-        bias_unit = 1e-3 * G_STANDARD if triad == "accel" else DEG / 3600.0
         names = parameter_names(triad)
         for axis in range(3):
-            sigma[names[axis]] = float(bias_sigma / bias_unit)
+            sigma[names[axis]] = float(bias_sigma * report_scale(names[axis])[0])
             for column in range(3):
-                sigma[names[3 + 3 * axis + column]] = float(K_sigmas[column] * 1e6)
+                name = names[3 + 3 * axis + column]
+                sigma[name] = float(K_sigmas[column] * report_scale(name)[0])
     return TriadDesign(len(rows), rank, design_condition(reference / unit), sigma)
 
 

@@ -2,7 +2,7 @@
 
 Model: ``output = K @ input + b``, so firmware corrects with
 ``input = K_inv @ (output - b)``. JSON and the C header are in SI (bias m/s^2 or
-rad/s, K dimensionless); the CSV has SI and report units (mg, deg/h, ppm) side by side.
+rad/s, K dimensionless); the CSV has SI and report units (mg, deg/h, ppm, mrad) side by side.
 """
 
 from __future__ import annotations

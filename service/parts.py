@@ -1,9 +1,10 @@
 """Pass/fail limits of a part number, read from ``profiles/parts/<PART>.yaml``.
 
-Every limit is in report units (accel bias mg, gyro bias deg/h, K ppm; see
-service/units.py) and is inclusive. A group key (``accel.b``, ``gyro.K.diag``,
-``gyro.K.off``, ...) applies to the parameters it names; an exact parameter name
-overrides its group. Errors are one line naming the file, the field and the value.
+Every limit is in report units (accel bias mg, gyro bias deg/h, K ppm on the
+diagonal and mrad off it; see service/units.py) and is inclusive. A group key
+(``accel.b``, ``gyro.K.diag``, ``gyro.K.off``, ...) applies to the parameters it
+names; an exact parameter name overrides its group. Errors are one line naming
+the file, the field and the value.
 """
 
 from __future__ import annotations

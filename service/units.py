@@ -1,4 +1,4 @@
-"""Report units for people: mg, ppm, deg/h (SI stays inside)."""
+"""Report units for people: mg, deg/h, ppm, mrad (SI stays inside)."""
 
 from __future__ import annotations
 
@@ -10,13 +10,14 @@ G_STANDARD = 9.80665
 def report_scale(name: str) -> tuple[float, str]:
     """(factor, unit) turning an SI parameter value into report units.
 
-    Biases: accel m/s^2 -> mg, gyro rad/s -> deg/h. K entries: ppm of the
-    deviation from the identity for the diagonal, ppm (= urad) off it.
+    Biases: accel m/s^2 -> mg, gyro rad/s -> deg/h. K entries: the diagonal
+    (scale factor) in ppm of its deviation from 1, the off-diagonal
+    (misalignment and cross-coupling) in mrad.
     """
-    triad, kind, _ = name.split(".")
+    triad, kind, axes = name.split(".")
     if kind == "b":
         return (1e3 / G_STANDARD, "mg") if triad == "accel" else (180 / math.pi * 3600, "deg/h")
-    return 1e6, "ppm"
+    return (1e6, "ppm") if axes[0] == axes[1] else (1e3, "mrad")
 
 
 def drift_in_report_units(name: str, value_si_per_s: float) -> float:

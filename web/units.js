@@ -1,4 +1,4 @@
-// Report units for the solver's SI values (as service/units.py): mg, deg/h, ppm.
+// Report units for the solver's SI values (as service/units.py): mg, deg/h, ppm, mrad.
 
 const STANDARD_GRAVITY = 9.80665; // m/s^2 per g
 const SECONDS_PER_HOUR = 3600;

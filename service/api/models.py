@@ -1,7 +1,7 @@
 """Request bodies and response models of the REST API (``/api/v1``).
 
 Bodies reject unknown fields. Angles are degrees, rates deg/s; calibration
-parameters carry SI values and the same values in report units (mg, deg/h, ppm).
+parameters carry SI values and the same values in report units (mg, deg/h, ppm, mrad).
 """
 
 from __future__ import annotations

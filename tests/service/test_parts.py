@@ -31,12 +31,12 @@ LIMITS: dict[str, Any] = {
         "accel.b": [-50, 40],
         "gyro.b": [-400, 400],
         "accel.K.diag": [-20000, 20000],
-        "accel.K.off": [-10000, 10000],
+        "accel.K.off": [-10, 10],
         "gyro.K.diag": [-20000, 20000],
-        "gyro.K.off": [-10000, 10000],
+        "gyro.K.off": [-10, 10],
         "gyro.b.z": [-300, 300],
     },
-    "sigma_max": {"accel.b": 0.5, "gyro.K.diag": 2000, "gyro.K.xy": 1500},
+    "sigma_max": {"accel.b": 0.5, "gyro.K.diag": 2000, "gyro.K.xy": 1.5},
     "residual_rms_max": {"accel": 5.0, "gyro": 50.0},
     "condition_max": {"accel": 10, "gyro": 50},
 }
@@ -54,11 +54,12 @@ def si_per_report(name: str) -> float:
         return MG
     if name.startswith("gyro.b"):
         return DEG_PER_HOUR
-    return 1e-6
+    row, column = name[-2:]
+    return 1e-6 if row == column else 1e-3
 
 
 def to_si(name: str, report: float) -> float:
-    """A report-unit value (mg, deg/h, ppm; K diagonal relative to 1) in SI."""
+    """A report-unit value (mg, deg/h, ppm, mrad; K diagonal relative to 1) in SI."""
     diagonal = name.split(".")[-1] in ("xx", "yy", "zz")
     return report * si_per_report(name) + (1.0 if diagonal else 0.0)
 
@@ -132,8 +133,8 @@ def test_groups_expand_and_exact_names_override(limits: PartLimits) -> None:
     assert limits.params["gyro.b.x"] == (-400.0, 400.0)
     assert limits.params["gyro.b.z"] == (-300.0, 300.0)
     assert limits.params["accel.K.zz"] == (-20000.0, 20000.0)
-    assert limits.params["accel.K.zx"] == (-10000.0, 10000.0)
-    assert limits.sigma_max["gyro.K.xy"] == 1500.0
+    assert limits.params["accel.K.zx"] == (-10.0, 10.0)
+    assert limits.sigma_max["gyro.K.xy"] == 1.5
     assert limits.sigma_max["gyro.K.yy"] == 2000.0
     assert "gyro.K.yx" not in limits.sigma_max
     expected = {"accel.b.x", "accel.b.y", "accel.b.z", "gyro.K.xx", "gyro.K.yy", "gyro.K.zz"}
@@ -160,10 +161,10 @@ def test_a_record_inside_every_limit_passes(limits: PartLimits) -> None:
 
 def test_limits_are_inclusive(limits: PartLimits, tmp_path: Path) -> None:
     """Limits equal to the record's own report values pass; a hair beyond fails."""
-    record = record_at(limits, accel_b_x=33.3, gyro_K_xy=-4321.0)
+    record = record_at(limits, accel_b_x=33.3, gyro_K_xy=-4.321)
     x_value = report_value("accel.b.x", record.params["accel.b.x"].estimate)
     xy_value = report_value("gyro.K.xy", record.params["gyro.K.xy"].estimate)
-    data = params_with(accel_b_x=[-50, x_value], gyro_K_xy=[xy_value, 10000])
+    data = params_with(accel_b_x=[-50, x_value], gyro_K_xy=[xy_value, 10])
     tight = load_part("TEST-1", write_part(tmp_path, data).parent)
     assert tight.evaluate(record).passed
     x = record.params["accel.b.x"]
@@ -172,7 +173,7 @@ def test_limits_are_inclusive(limits: PartLimits, tmp_path: Path) -> None:
 
 
 def test_values_just_outside_fail_with_their_names(limits: PartLimits) -> None:
-    record = record_at(limits, accel_b_y=40.01, gyro_K_zz=-20000.5, accel_K_yx=10000.2)
+    record = record_at(limits, accel_b_y=40.01, gyro_K_zz=-20000.5, accel_K_yx=10.0002)
     verdict = limits.evaluate(record)
     assert not verdict.passed
     checks = {failure.check: failure for failure in verdict.failures}
@@ -182,7 +183,7 @@ def test_values_just_outside_fail_with_their_names(limits: PartLimits) -> None:
     assert (checks["accel.b.y"].low, checks["accel.b.y"].high) == (-50.0, 40.0)
     assert checks["accel.b.y"].message == "accel.b.y = 40.01 mg outside [-50, 40] mg"
     assert checks["gyro.K.zz"].message == "gyro.K.zz = -20000.5 ppm outside [-20000, 20000] ppm"
-    assert checks["accel.K.yx"].unit == "ppm"
+    assert checks["accel.K.yx"].unit == "mrad"
 
 
 def test_an_exact_name_overrides_its_group(limits: PartLimits) -> None:
@@ -217,9 +218,9 @@ def test_sigma_above_its_maximum_fails(limits: PartLimits) -> None:
     checks = {failure.check: failure for failure in verdict.failures}
     assert list(checks) == ["sigma:accel.b.y", "sigma:gyro.K.xy"]
     failure = checks["sigma:gyro.K.xy"]
-    assert (failure.low, failure.high, failure.unit) == (None, 1500.0, "ppm")
-    assert failure.value == pytest.approx(1600.0, rel=1e-12)
-    assert failure.message == "sigma of gyro.K.xy = 1600 ppm above 1500 ppm"
+    assert (failure.low, failure.high, failure.unit) == (None, 1.5, "mrad")
+    assert failure.value == pytest.approx(1.6, rel=1e-12)
+    assert failure.message == "sigma of gyro.K.xy = 1.6 mrad above 1.5 mrad"
 
 
 def test_residual_rms_is_converted_from_si(limits: PartLimits) -> None:

@@ -3,7 +3,7 @@ VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench clean chromium
+.PHONY: demo test bench clean debian-packages
 
 $(BIN)/turncal: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,14 +14,19 @@ $(BIN)/turncal: pyproject.toml
 demo: $(BIN)/turncal
 	$(BIN)/turncal demo --db $(VENV)/demo.sqlite
 
-# Debian's Chromium for the dashboard's browser tests (tests/web), installed when missing.
-chromium:
-	@command -v chromium >/dev/null || { \
+# Debian packages the tests need, installed when missing: Chromium for the dashboard's
+# browser tests (tests/web), poppler-utils (pdftotext, pdftoppm) for the PDF report tests.
+debian-packages:
+	@missing=""; \
+	command -v chromium >/dev/null || missing="$$missing chromium"; \
+	command -v pdftoppm >/dev/null || missing="$$missing poppler-utils"; \
+	if [ -n "$$missing" ]; then \
 	  sudo=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); export DEBIAN_FRONTEND=noninteractive; \
-	  $$sudo apt-get install -y -q chromium \
-	  || { $$sudo apt-get update -q && $$sudo apt-get install -y -q chromium; }; }
+	  $$sudo apt-get install -y -q $$missing \
+	  || { $$sudo apt-get update -q && $$sudo apt-get install -y -q $$missing; }; \
+	fi
 
-test: $(BIN)/turncal chromium
+test: $(BIN)/turncal debian-packages
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
@@ -32,6 +37,7 @@ bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_mtdata2.py
 	$(BIN)/python bench/bench_can_imu.py
 	$(BIN)/python bench/bench_api.py
+	$(BIN)/python bench/bench_report.py
 
 clean:
 	rm -rf $(VENV)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,6 +22,7 @@ from service.connections import DriverConfigError, apply_overrides, build_driver
 from service.demo import run_demo
 from service.design import NoiseSpec, NoiseSpecError, check_plan
 from service.profiles import ProfileError, load_profile
+from service.reports import ReportFormat, report_filename
 from service.runner import RunError, RunResult, SlotRequest, execute_run, solve_run
 from service.simulate import serve_simulator
 from service.simulated import bench_truths
@@ -388,6 +390,41 @@ def serve(
                 serve_station(store, raw_dir, config, host, port, speed, turntable, imu or [])
             except ServeError as error:
                 fail(str(error))
+
+    guarded(body)
+
+
+@app.command()
+def report(
+    lot: Annotated[str, typer.Option(help="The IMU lot.")],
+    report_format: Annotated[
+        ReportFormat, typer.Option("--format", help="html, pdf or csv.")
+    ] = "html",
+    out: Annotated[
+        Path | None, typer.Option(help="Output file (default report-LOT.FORMAT; - for stdout).")
+    ] = None,
+    include_superseded: Annotated[
+        bool, typer.Option(help="Also count superseded calibration versions.")
+    ] = False,
+    db: DbOption = None,
+) -> None:
+    """Write the batch report of an IMU lot: yield, failure reasons, distributions, outliers."""
+    # Imported here: the plotting and PDF stack stays out of the other commands.
+    from service.reports.lot import LotReportError
+    from service.reports.render import lot_report
+
+    def body() -> None:
+        with opened_store(db) as (store, _):
+            try:
+                document = lot_report(store, lot, report_format, include_superseded)
+            except LotReportError as error:
+                fail(str(error))
+        if out == Path("-"):
+            sys.stdout.buffer.write(document)
+            return
+        target = out or Path(report_filename(lot, report_format))
+        target.write_bytes(document)
+        errors.print(f"lot {lot}: {report_format} report written to {target}", highlight=False)
 
     guarded(body)
 

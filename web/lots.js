@@ -1,14 +1,20 @@
 // Lots: the list with each lot's counts, and one lot's units.
 
-import { api, openDocument } from "./api.js";
+import { api, download, openDocument } from "./api.js";
 import { badge, errorBox, h, table, fill } from "./dom.js";
 
+/** The lot report: HTML in a new tab, PDF and CSV as downloads (all fetched with the key). */
 function reportLink(lot) {
-  return h("span", {}, h("button", {
+  const path = (format) => `/lots/${encodeURIComponent(lot)}/report?format=${format}`;
+  const safe = lot.replace(/[^0-9A-Za-z_.-]/g, "_");
+  const button = (label, action) => h("button", {
     type: "button", class: "link",
-    onclick: (event) => openDocument(`/lots/${encodeURIComponent(lot)}/report?format=html`)
-      .catch((error) => event.target.after(errorBox(error))),
-  }, "report"), " (issue 7)");
+    onclick: (event) => action().catch((error) => event.target.after(errorBox(error))),
+  }, label);
+  return h("span", { class: "report" }, "report: ",
+    button("HTML", () => openDocument(path("html"))), " · ",
+    button("PDF", () => download(path("pdf"), `report-${safe}.pdf`)), " · ",
+    button("CSV", () => download(path("csv"), `report-${safe}.csv`)));
 }
 
 export function renderLots(container) {

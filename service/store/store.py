@@ -20,6 +20,7 @@ from service.records import CalibrationRecord, WindowRecord
 from service.store.access import AccessTables
 from service.store.base import PASSWORD_IN_URL, StoreError, reason
 from service.store.journal import JournalTables
+from service.store.lots import LotTables
 from service.store.migrations import SchemaVersionError, schema_version, upgrade
 from service.store.reviews import ReviewTables, approval
 from service.store.rows import (
@@ -63,7 +64,7 @@ TERMINAL_STATUSES = ("aborted", "completed", "failed", "interrupted")
 SLOT_STATUSES = ("pending", "running", "completed", "failed")
 
 
-class Store(AccessTables, JournalTables, ReviewTables):
+class Store(AccessTables, JournalTables, LotTables, ReviewTables):
     """Access to one database; open it with ``Store.open``."""
 
     @classmethod

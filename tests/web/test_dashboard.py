@@ -145,8 +145,18 @@ def test_a_technician_approves_a_calibration_in_the_unit_view(
     page.goto(f"{dashboard.url}/#/lots")
     lots = page.locator("main table")
     expect(lots).to_contain_text("L-WEB")
-    expect(lots).to_contain_text("(issue 7)")
     screenshot(page, "lots")
+    row = lots.locator("tr", has_text="L-WEB")
+    with page.context.expect_page() as opened:
+        row.get_by_role("button", name="HTML").click()
+    report = opened.value
+    expect(report.locator("h1")).to_have_text("Lot L-WEB: calibration report")
+    expect(report.locator("img[alt^='histogram of']")).to_have_count(24)
+    report.close()
+    with page.expect_download() as download:
+        row.get_by_role("button", name="PDF").click()
+    assert download.value.suggested_filename == "report-L-WEB.pdf"
+    assert download.value.path().read_bytes().startswith(b"%PDF")
 
 
 def test_a_station_key_sees_no_technician_buttons_and_is_refused(

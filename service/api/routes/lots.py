@@ -1,15 +1,17 @@
-"""Lots: counts over each lot's units, and a lot's units with their calibration state."""
+"""Lots: counts over each lot's units, a lot's units with their calibration state, its report."""
 
 from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter, Path, Query
+from fastapi.responses import Response
 
 from service.api import API_PREFIX, EngineDep
 from service.api.auth import StationKey
 from service.api.models import LotSummary, LotUnit
 from service.api.problems import ApiProblem, problem_responses
+from service.reports import MEDIA_TYPES, ReportFormat, report_filename
 
 router = APIRouter(prefix=API_PREFIX, tags=["lots"])
 
@@ -53,3 +55,46 @@ def lot_units(lot: Lot, engine: EngineDep, _: StationKey) -> list[dict[str, Any]
     if not units:
         raise ApiProblem(404, "not-found", f"unknown lot {lot}", lot=lot)
     return [{name: unit[name] for name in LOT_UNIT_FIELDS} for unit in units]
+
+
+@router.get(
+    "/lots/{lot}/report",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The lot's batch report: self-contained HTML, paginated PDF, or CSV.",
+            "content": {
+                MEDIA_TYPES["html"]: {"schema": {"type": "string"}},
+                MEDIA_TYPES["pdf"]: {"schema": {"type": "string", "format": "binary"}},
+                MEDIA_TYPES["csv"]: {"schema": {"type": "string"}},
+            },
+        },
+        **problem_responses(401, 403, 404, 409, 422),
+    },
+)
+def lot_report(
+    lot: Lot,
+    engine: EngineDep,
+    _: StationKey,
+    report_format: Annotated[
+        ReportFormat, Query(alias="format", description="html, pdf or csv.")
+    ] = "html",
+    include_superseded: Annotated[
+        bool, Query(description="Count every calibration version made in the lot.")
+    ] = False,
+) -> Response:
+    """The lot's report (404: unknown lot, or no calibration in it yet; 409: mixed parts)."""
+    # Imported here: the plotting and PDF stack loads on the first report, not at start-up.
+    from service.reports.lot import LotReportError, MixedPartsError
+    from service.reports.render import lot_report as render_lot_report
+
+    try:
+        document = render_lot_report(engine.store, lot, report_format, include_superseded)
+    except MixedPartsError as error:
+        raise ApiProblem(409, "refused", str(error), lot=lot) from None
+    except LotReportError as error:
+        raise ApiProblem(404, "not-found", str(error), lot=lot) from None
+    filename = report_filename(lot, report_format)
+    disposition = "inline" if report_format == "html" else "attachment"
+    headers = {"Content-Disposition": f'{disposition}; filename="{filename}"'}
+    return Response(document, media_type=MEDIA_TYPES[report_format], headers=headers)

@@ -170,6 +170,9 @@ def demo(
             f"for {result.dwell_s:.0f} s of windows ({result.samples} samples)"
         )
         write_json(json_out, result.as_json(truths) | {"wall_s": result.wall_s})
+        for lot in sorted(set(result.lots.values())):
+            where = f" --db {db}" if db else ""
+            console.print(f"lot {lot} report: turncal report --lot {lot} --format pdf{where}")
 
     guarded(body)
 

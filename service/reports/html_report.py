@@ -28,7 +28,7 @@ table { border-collapse: collapse; font-size: 0.85rem; margin: 0.5rem 0; }
 th, td { border: 1px solid #ddd; padding: 0.15rem 0.45rem; text-align: right; }
 th { background: #f0f0f0; } td.text, td.failed, th:first-child { text-align: left; }
 .plots { display: flex; flex-wrap: wrap; gap: 0.5rem; }
-.plots img { width: 250px; height: 150px; }
+.plots img { width: 300px; height: 180px; } img.pareto { width: 720px; }
 .failed { color: #c0392b; font-weight: 600; }
 @media print { body { margin: 0.5cm; } h2 { break-before: page; } }
 """
@@ -39,9 +39,10 @@ def _cell(cell: str, text: bool) -> str:
     return f'<td class="{kind}">{escape(cell)}</td>' if kind else f"<td>{escape(cell)}</td>"
 
 
-def _table(table: TextTable, empty: str = "none") -> str:
+def _table(table: TextTable, heading: str = "h3") -> str:
+    title = f"<{heading}>{escape(table.title)}</{heading}>"
     if not table.rows:
-        return f"<h3>{escape(table.title)}</h3><p>{escape(empty)}</p>"
+        return f"{title}<p>none</p>"
     head = "".join(f"<th>{escape(column)}</th>" for column in table.columns)
     body = "".join(
         "<tr>"
@@ -49,11 +50,11 @@ def _table(table: TextTable, empty: str = "none") -> str:
         + "</tr>"
         for row in table.rows
     )
-    return f"<h3>{escape(table.title)}</h3><table><tr>{head}</tr>{body}</table>"
+    return f"{title}<table><tr>{head}</tr>{body}</table>"
 
 
-def _image(uri: str, alt: str) -> str:
-    return f'<img src="{uri}" alt="{escape(alt)}">'
+def _image(uri: str, alt: str, kind: str = "plot") -> str:
+    return f'<img class="{kind}" src="{uri}" alt="{escape(alt)}">'
 
 
 def _quality_plots(report: LotReport) -> str:
@@ -74,7 +75,9 @@ def render_html(report: LotReport) -> bytes:
     )
     pareto = ""
     if report.failure_reasons:
-        chart = _image(svg_data_uri(pareto_chart(report.failure_reasons)), "failure reasons")
+        chart = _image(
+            svg_data_uri(pareto_chart(report.failure_reasons)), "failure reasons", "pareto"
+        )
         pareto = f"<p>{chart}</p>{_table(pareto_table(report))}"
     histograms = "".join(
         _image(svg_data_uri(histogram(summary)), f"histogram of {summary.name}")
@@ -82,17 +85,17 @@ def render_html(report: LotReport) -> bytes:
     )
     sections = [
         f"<h1>Lot {escape(report.lot)}: calibration report</h1><dl>{fields}</dl>",
-        f"<h2>Yield</h2>{_table(yield_table(report))}{pareto}",
+        f"{_table(yield_table(report), 'h2')}{pareto}",
         _table(attention_table(report)),
-        f"<h2>Parameters</h2>{_table(parameter_table(report))}",
+        _table(parameter_table(report), "h2"),
         "<p>Cpk uses the within-lot sigma (mean moving range of consecutive units / 1.128),"
         " Ppk the overall standard deviation; dashed red lines are the limits,"
         " the solid line the lot mean.</p>",
         f'<div class="plots">{histograms}</div>',
-        f"<h2>Data quality</h2>{_table(quality_table(report))}{_quality_plots(report)}",
-        f"<h2>Outliers</h2>{_table(outlier_table(report))}",
+        f"{_table(quality_table(report), 'h2')}{_quality_plots(report)}",
+        _table(outlier_table(report), "h2"),
         "<p>Robust score: (value − lot median) / (1.4826 × median absolute deviation).</p>",
-        f"<h2>Units</h2>{_table(unit_table(report))}",
+        _table(unit_table(report), "h2"),
     ]
     page = (
         '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'

@@ -1,8 +1,13 @@
-"""The lot report as a paginated, printable PDF (A4 landscape), plots as vector drawings."""
+"""The lot report as a paginated, printable PDF (A4 landscape), plots as vector drawings.
+
+Text in a Paragraph is reportlab markup, so names from the store are escaped;
+table cells are plain text.
+"""
 
 from __future__ import annotations
 
 import io
+from html import escape
 from typing import Any
 
 from reportlab.graphics.shapes import Drawing
@@ -29,6 +34,7 @@ from service.reports.tables import (
     TextTable,
     attention_table,
     header_fields,
+    moment,
     outlier_table,
     parameter_table,
     pareto_table,
@@ -82,7 +88,7 @@ def _numbered_canvas(footer: str) -> type[Canvas]:
 
 def _table(table: TextTable, long: bool = False) -> list[Flowable]:
     """The table's title and the table; a long one splits over pages, repeating its heading."""
-    title = Paragraph(table.title, TABLE_TITLE)
+    title = Paragraph(escape(table.title), TABLE_TITLE)
     if not table.rows:
         return [title, Paragraph("none", STYLES["BodyText"])]
     kind = LongTable if long else Table
@@ -106,14 +112,15 @@ def _grid(drawings: list[Drawing]) -> Table:
 def _header(report: LotReport) -> list[Flowable]:
     cell = STYLES["BodyText"].clone("cell", fontSize=8, leading=10)
     rows = [
-        [Paragraph(f"<b>{label}</b>", cell), Paragraph(value, cell)]
+        [Paragraph(f"<b>{escape(label)}</b>", cell), Paragraph(escape(value), cell)]
         for label, value in header_fields(report)
     ]
     table = Table(rows, colWidths=[60 * mm, PAGE[0] - 2 * MARGIN - 60 * mm], hAlign="LEFT")
     table.setStyle(
         TableStyle([("VALIGN", (0, 0), (-1, -1), "TOP"), ("BOTTOMPADDING", (0, 0), (-1, -1), 1)])
     )
-    return [Paragraph(f"Lot {report.lot}: calibration report", STYLES["Title"]), table]
+    title = Paragraph(f"Lot {escape(report.lot)}: calibration report", STYLES["Title"])
+    return [title, table]
 
 
 def _story(report: LotReport) -> list[Flowable]:
@@ -173,6 +180,6 @@ def render_pdf(report: LotReport) -> bytes:
         author="turncal",
         subject=f"lot {report.lot}, part {report.part}",
     )
-    footer = f"turncal lot report · lot {report.lot} · generated {report.generated_at}"
+    footer = f"turncal lot report · lot {report.lot} · generated {moment(report.generated_at)}"
     document.build(_story(report), canvasmaker=_numbered_canvas(footer))
     return buffer.getvalue()

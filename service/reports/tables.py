@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from datetime import UTC, datetime
 
 import numpy as np
 
@@ -53,6 +54,11 @@ def index(value: float | None) -> str:
     return MISSING if value is None else f"{value:.2f}"
 
 
+def moment(timestamp: str) -> str:
+    """A stored UTC ISO-8601 timestamp to the second, for people."""
+    return datetime.fromisoformat(timestamp).astimezone(UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
 def header_fields(report: LotReport) -> list[tuple[str, str]]:
     """(label, value) pairs of the report's header."""
     verdicts = ", ".join(str(version) for version in report.verdict_limits_versions) or MISSING
@@ -67,10 +73,10 @@ def header_fields(report: LotReport) -> list[tuple[str, str]]:
         ("Profiles", profiles or MISSING),
         ("Solver", ", ".join(report.solver_versions)),
         ("Software", f"turncal {report.software_version}"),
-        ("Calibrated", f"{report.first_calibration} to {report.last_calibration}"),
+        ("Calibrated", f"{moment(report.first_calibration)} to {moment(report.last_calibration)}"),
         ("Approved by", ", ".join(report.approvers) or "nobody yet"),
         ("Calibrations in the statistics", f"{len(report.calibrations)} ({scope})"),
-        ("Generated", report.generated_at),
+        ("Generated", moment(report.generated_at)),
     ]
 
 

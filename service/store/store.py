@@ -137,7 +137,8 @@ class Store(AccessTables, JournalTables, LotTables, ReviewTables):
         """Units (all, or one lot's) by serial with their calibration state, in two queries.
 
         Each: serial, part, lot, ``active_version``, ``latest_version``, ``passed``
-        (the newest version's verdict) and ``approval`` (of the active version).
+        (the verdict of the active version, or of the newest when none is active, as
+        the lot report counts it) and ``approval`` (of the active version).
         """
         active, latest = calibrations.alias("active"), calibrations.alias("latest")
         newest = (
@@ -152,7 +153,7 @@ class Store(AccessTables, JournalTables, LotTables, ReviewTables):
                 units.c.lot,
                 active.c.version.label("active_version"),
                 latest.c.version.label("latest_version"),
-                latest.c.passed,
+                func.coalesce(active.c.passed, latest.c.passed).label("passed"),
             )
             .outerjoin(active_calibrations, active_calibrations.c.serial == units.c.serial)
             .outerjoin(active, active.c.id == active_calibrations.c.calibration_id)

@@ -34,7 +34,7 @@ def unit_states(store: Store) -> dict[str, dict[str, Any]]:
             "lot": unit["lot"],
             "active_version": active,
             "latest_version": history[-1].version if history else None,
-            "passed": history[-1].passed if history else None,
+            "passed": (history[active - 1] if active else history[-1]).passed if history else None,
             "approval": None if active is None else approval(store.reviews(serial), active),
         }
     return states

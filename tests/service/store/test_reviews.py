@@ -147,3 +147,18 @@ def test_reviews_are_append_only(store: Store, run_id: int, db_path: Path, state
     with pytest.raises(DBAPIError, match="calibration_reviews is append-only"):
         raw_sql(db_path, statement)
     assert count(db_path, "calibration_reviews") == 1
+
+
+def test_the_summary_verdict_is_the_active_versions_else_the_newest(
+    store: Store, run_id: int
+) -> None:
+    """As the lot report counts it: a failed recalibration leaves a unit with an active,
+    passed version counted as passed; with no active version the newest verdict stands."""
+    add_version(store, run_id, passed=True)
+    add_version(store, run_id, passed=False)
+    (summary,) = store.unit_summaries()
+    assert (summary["active_version"], summary["latest_version"]) == (1, 2)
+    assert summary["passed"] is True
+    store.review_calibration(SERIAL, 1, "revoke", "qe", "fixture loose")
+    (summary,) = store.unit_summaries()
+    assert (summary["active_version"], summary["passed"]) == (None, False)

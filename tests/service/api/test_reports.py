@@ -1,0 +1,92 @@
+"""A lot's report over HTTP: the three formats, how each is offered, and the refusals."""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any
+
+import pytest
+
+from service.reports import MEDIA_TYPES, ReportFormat, report_filename
+from tests.service.api.conftest import LiveService
+from tests.service.api.test_auth import assert_problem
+
+FORMATS: tuple[ReportFormat, ...] = ("html", "pdf", "csv")
+
+
+def lot_of(run: dict[str, Any]) -> str:
+    lots = {slot["lot"] for slot in run["slots"]}
+    assert len(lots) == 1, lots
+    lot: str = lots.pop()
+    return lot
+
+
+def disposition(header: str) -> tuple[str, dict[str, str]]:
+    """A Content-Disposition header as its kind and its parameters (quotes removed)."""
+    kind, *parameters = (part.strip() for part in header.split(";"))
+    pairs = (parameter.partition("=") for parameter in parameters)
+    return kind, {name.strip(): value.strip().strip('"') for name, _, value in pairs}
+
+
+@pytest.mark.parametrize("report_format", FORMATS)
+def test_each_format_is_served_with_its_media_type_and_disposition(
+    live: LiveService, completed_run: dict[str, Any], report_format: ReportFormat
+) -> None:
+    lot = lot_of(completed_run)
+    with live.client("station") as client:
+        response = client.get(f"/api/v1/lots/{lot}/report", params={"format": report_format})
+    assert response.status_code == 200, response.text
+    assert response.headers["content-type"] == MEDIA_TYPES[report_format]
+    kind, parameters = disposition(response.headers["content-disposition"])
+    assert kind == ("inline" if report_format == "html" else "attachment")
+    assert parameters.get("filename") == report_filename(lot, report_format)
+    if report_format == "pdf":
+        assert response.content.startswith(b"%PDF-")
+    if report_format == "html":
+        assert response.text.startswith("<!DOCTYPE html>") and f"Lot {lot}" in response.text
+
+
+def test_html_is_the_default_format(live: LiveService, completed_run: dict[str, Any]) -> None:
+    with live.client("station") as client:
+        response = client.get(f"/api/v1/lots/{lot_of(completed_run)}/report")
+    assert response.status_code == 200, response.text
+    assert response.headers["content-type"] == MEDIA_TYPES["html"]
+
+
+def test_the_csv_has_a_row_per_unit_of_the_run(
+    live: LiveService, completed_run: dict[str, Any]
+) -> None:
+    lot = lot_of(completed_run)
+    with live.client("station") as client:
+        response = client.get(f"/api/v1/lots/{lot}/report", params={"format": "csv"})
+    assert response.status_code == 200, response.text
+    rows = list(csv.DictReader(io.StringIO(response.text)))
+    versions = {slot["serial"]: slot["calibration"]["version"] for slot in completed_run["slots"]}
+    assert sorted(row["serial"] for row in rows) == sorted(versions)
+    for row in rows:
+        assert (row["lot"], row["version_role"]) == (lot, "reported")
+        assert int(row["version"]) == versions[row["serial"]]
+
+
+def test_an_unknown_lot_is_a_404_naming_it(live: LiveService) -> None:
+    with live.client("station") as client:
+        for report_format in FORMATS:
+            response = client.get(
+                "/api/v1/lots/L-NO-SUCH-LOT/report", params={"format": report_format}
+            )
+            assert "L-NO-SUCH-LOT" in str(assert_problem(response, 404)["detail"])
+
+
+def test_an_unknown_format_is_a_422(live: LiveService, completed_run: dict[str, Any]) -> None:
+    with live.client("station") as client:
+        response = client.get(
+            f"/api/v1/lots/{lot_of(completed_run)}/report", params={"format": "docx"}
+        )
+    assert_problem(response, 422)
+
+
+def test_a_report_needs_a_key(live: LiveService, completed_run: dict[str, Any]) -> None:
+    with live.client() as client:
+        response = client.get(f"/api/v1/lots/{lot_of(completed_run)}/report")
+    assert_problem(response, 401)

@@ -13,12 +13,13 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
 from drivers.sim.imu_model import ImuTruth, parameter_truth
-from service.parts import PARAMETER_NAMES, TRIADS, load_part
-from service.profiles import load_profile
+from service.parts import PARAMETER_NAMES, TRIADS, PartLimits, load_part
+from service.profiles import Profile, load_profile
 from service.records import CalibrationRecord, ParameterEstimate
 from service.runner import combined_hash
 from service.solver import SOLVER_VERSION
@@ -91,6 +92,53 @@ def simulated_record(
     )
 
 
+@cache
+def simulated_profiles() -> list[Profile]:
+    """The profiles a simulated lot's runs name (read once)."""
+    return [load_profile(name) for name in PROFILES]
+
+
+def judge_and_store(
+    store: Store, record: CalibrationRecord, limits: PartLimits, run_id: int, slot: int
+) -> CalibrationRecord:
+    """Judge ``record`` against ``limits`` as the run engine does, store it as the unit's next
+    version and mark its run slot completed."""
+    verdict = limits.evaluate(record)
+    judged = dataclasses.replace(
+        record,
+        profile_hash=combined_hash(simulated_profiles()),
+        part=PART,
+        limits_version=verdict.limits_version,
+        passed=verdict.passed,
+        failures=[failure.as_dict() for failure in verdict.failures],
+    )
+    stored = store.add_calibration(judged)
+    store.set_slot_status(run_id, slot, "completed")
+    return stored
+
+
+def recalibrate(
+    store: Store,
+    unit: SimulatedUnit,
+    lot: str,
+    seed: int,
+    overrides: Mapping[str, float] | None = None,
+    station: str = "SIM-C",
+) -> CalibrationRecord:
+    """A new version of ``unit`` from a new one-slot run of ``lot``, judged and stored."""
+    profiles = simulated_profiles()
+    run_id = store.create_run(
+        station,
+        [{"name": p.name, "hash": p.hash} for p in profiles],
+        combined_hash(profiles),
+        {"simulated_lot": True},
+        [(1, unit.serial, lot, PART)],
+    )
+    rng = np.random.default_rng(seed)
+    record = simulated_record(unit.serial, run_id, unit.truth, rng, overrides or {})
+    return judge_and_store(store, record, load_part(PART), run_id, 1)
+
+
 def add_simulated_lot(
     store: Store,
     lot: str,
@@ -110,7 +158,7 @@ def add_simulated_lot(
     """
     rng = np.random.default_rng(seed)
     limits = load_part(PART)
-    profiles = [load_profile(name) for name in PROFILES]
+    profiles = simulated_profiles()
     profile_entries = [{"name": p.name, "hash": p.hash} for p in profiles]
     overrides_by_index = dict(out_of_limits or {})
     serials = [f"{lot}-{index:04d}" for index in range(count)]
@@ -136,18 +184,8 @@ def add_simulated_lot(
                 units.append(SimulatedUnit(serial, truth, None, overrides))
                 continue
             record = simulated_record(serial, run_id, truth, rng, overrides)
-            verdict = limits.evaluate(record)
-            record = dataclasses.replace(
-                record,
-                profile_hash=combined_hash(profiles),
-                part=PART,
-                limits_version=verdict.limits_version,
-                passed=verdict.passed,
-                failures=[failure.as_dict() for failure in verdict.failures],
-            )
-            stored = store.add_calibration(record)
-            store.set_slot_status(run_id, slot, "completed")
-            if verdict.passed and approver is not None:
+            stored = judge_and_store(store, record, limits, run_id, slot)
+            if stored.passed and approver is not None:
                 store.review_calibration(serial, stored.version, "approve", approver)
             units.append(SimulatedUnit(serial, truth, stored, overrides))
         store.set_run_status(run_id, "completed")

@@ -19,12 +19,18 @@ import pytest
 import yaml
 
 from drivers.sim.imu_model import ImuTruth, parameter_truth
-from service.parts import PARTS_DIR, load_part
+from service.parts import PARTS_DIR
 from service.profiles import load_profile
 from service.records import CalibrationRecord
 from service.reports.lot import LotReport, LotReportError, build_lot_report
-from service.runner import combined_hash
-from service.simulated_lot import PART, PROFILES, SimulatedUnit, add_simulated_lot, simulated_record
+from service.simulated_lot import (
+    PART,
+    PROFILES,
+    SimulatedUnit,
+    add_simulated_lot,
+    recalibrate,
+    simulated_record,
+)
 from service.store import Store
 
 MG = 9.80665e-3  # m/s^2
@@ -375,41 +381,12 @@ def test_lot_means_and_spreads_agree_with_the_truth_population(store: Store) -> 
         assert abs(summary.capability.std / sd - 1) < 4 / math.sqrt(2 * (n - 1)), summary.name
 
 
-def recalibrate(
-    store: Store, unit: SimulatedUnit, lot: str, seed: int, overrides: dict[str, float]
-) -> CalibrationRecord:
-    """A new version of ``unit`` from a new run of ``lot``, judged as add_simulated_lot does."""
-    profiles = [load_profile(name) for name in PROFILES]
-    run_id = store.create_run(
-        "SIM-C",
-        [{"name": p.name, "hash": p.hash} for p in profiles],
-        combined_hash(profiles),
-        {"simulated_lot": True},
-        [(1, unit.serial, lot, PART)],
-    )
-    record = simulated_record(
-        unit.serial, run_id, unit.truth, np.random.default_rng(seed), overrides
-    )
-    verdict = load_part(PART).evaluate(record)
-    record = dataclasses.replace(
-        record,
-        profile_hash=combined_hash(profiles),
-        part=PART,
-        limits_version=verdict.limits_version,
-        passed=verdict.passed,
-        failures=[failure.as_dict() for failure in verdict.failures],
-    )
-    stored = store.add_calibration(record)
-    store.set_slot_status(run_id, 1, "completed")
-    return stored
-
-
 def test_a_recalibrated_unit_counts_once_unless_superseded_versions_are_included(
     store: Store,
 ) -> None:
     units = add_simulated_lot(store, "L-RE", 12, seed=3)
     again = units[4]
-    second = recalibrate(store, again, "L-RE", seed=99, overrides={})
+    second = recalibrate(store, again, "L-RE", seed=99)
     assert second.version == 2 and second.passed
     report = build_lot_report(store, "L-RE")
     line = next(line for line in report.units if line.serial == again.serial)

@@ -230,13 +230,13 @@ def build_lot_report(
     contents = store.lot_contents(lot)
     if not contents.units:
         raise LotReportError(f"unknown lot {lot!r}: no unit was ever registered in it")
+    parts = sorted({unit["part"] for unit in contents.units})
+    if len(parts) > 1:
+        raise MixedPartsError(f"lot {lot!r} mixes part numbers {', '.join(parts)}: one per report")
     if not contents.calibrations:
         raise LotReportError(
             f"lot {lot!r} has {len(contents.units)} units and no calibration yet: nothing to report"
         )
-    parts = sorted({unit["part"] for unit in contents.units})
-    if len(parts) > 1:
-        raise MixedPartsError(f"lot {lot!r} mixes part numbers {', '.join(parts)}: one per report")
     limits, limits_note = _limits(parts[0], parts_dir)
     lines, everything = _unit_lines(contents)
     chosen = [line.calibration for line in lines if line.calibration is not None]

@@ -90,3 +90,17 @@ def test_a_report_needs_a_key(live: LiveService, completed_run: dict[str, Any]) 
     with live.client() as client:
         response = client.get(f"/api/v1/lots/{lot_of(completed_run)}/report")
     assert_problem(response, 401)
+
+
+def test_a_lot_without_calibrations_is_a_404_and_one_mixing_parts_a_409(
+    live: LiveService,
+) -> None:
+    live.store.add_unit("RPT-EMPTY-1", "SIM-IMU", "L-RPT-EMPTY")
+    live.store.add_unit("RPT-MIXED-1", "SIM-IMU", "L-RPT-MIXED")
+    live.store.add_unit("RPT-MIXED-2", "OTHER-IMU", "L-RPT-MIXED")
+    with live.client("station") as client:
+        empty = client.get("/api/v1/lots/L-RPT-EMPTY/report", params={"format": "pdf"})
+        mixed = client.get("/api/v1/lots/L-RPT-MIXED/report", params={"format": "pdf"})
+    assert "no calibration" in str(assert_problem(empty, 404)["detail"])
+    detail = str(assert_problem(mixed, 409)["detail"])
+    assert "OTHER-IMU" in detail and "SIM-IMU" in detail

@@ -21,6 +21,7 @@ from service.access import Role, issue_key
 from service.connections import DriverConfigError, apply_overrides, build_drivers
 from service.demo import run_demo
 from service.design import NoiseSpec, NoiseSpecError, check_plan
+from service.parts import load_part, part_judge
 from service.profiles import ProfileError, load_profile
 from service.reports import ReportFormat, report_filename
 from service.runner import RunError, RunResult, SlotRequest, execute_run, solve_run
@@ -172,7 +173,8 @@ def demo(
         write_json(json_out, result.as_json(truths) | {"wall_s": result.wall_s})
         for lot in sorted(set(result.lots.values())):
             where = f" --db {db}" if db else ""
-            console.print(f"lot {lot} report: turncal report --lot {lot} --format pdf{where}")
+            command = f"turncal report --lot {lot} --format pdf{where}"
+            console.print(f"lot {lot} report: {command}", soft_wrap=True)
 
     guarded(body)
 
@@ -237,7 +239,9 @@ def run(
     turntable: Annotated[str | None, typer.Option(help="DRIVER+URL override.")] = None,
     imu: Annotated[list[str] | None, typer.Option(help="SLOT=FORMAT+URL override.")] = None,
     lot: Annotated[str, typer.Option(help="Lot of the units.")] = "",
-    part: Annotated[str, typer.Option(help="Part number of the units.")] = "",
+    part: Annotated[
+        str, typer.Option(help="Part number of the units (judged against its limits file).")
+    ] = "",
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the result here.")] = None,
     db: DbOption = None,
 ) -> None:
@@ -247,6 +251,8 @@ def run(
         serials = parse_serials(serial)
         station = apply_overrides(station_for(config, serials), turntable, imu or [])
         plan = [load_profile(name) for name in profile]
+        if part:
+            load_part(part)  # an unknown or invalid part file is refused before anything moves
         requests = [SlotRequest(slot, s, lot, part) for slot, s in sorted(serials.items())]
         drivers = build_drivers(station, serials)
         with opened_store(db) as (store, raw_dir), progress_bar() as progress:
@@ -260,6 +266,7 @@ def run(
                     plan,
                     raw_dir=raw_dir,
                     on_progress=progress_printer(progress),
+                    judge=part_judge() if part else None,
                 )
             )
             bench = drivers.bench
@@ -343,8 +350,12 @@ def show(serial: str, db: DbOption = None) -> None:
             history = store.history(serial)
             if not history:
                 raise StoreError(f"unit {serial} has no calibration")
-            active = store.calibration(serial).version
-            table = Table("version", "run", "created", "solver", "profile hash", "active")
+            active = store.active_version(serial)  # None when every version failed or was revoked
+            table = Table(
+                "version", "run", "created", "solver", "profile hash", "verdict", "active"
+            )
+            table.title = f"unit {serial}"
+            verdicts = {True: "passed", False: "failed", None: "-"}
             for record in history:
                 table.add_row(
                     str(record.version),
@@ -352,6 +363,7 @@ def show(serial: str, db: DbOption = None) -> None:
                     record.created_at,
                     record.solver_version,
                     record.profile_hash[:12],
+                    verdicts[record.passed],
                     "*" if record.version == active else "",
                 )
             console.print(table)

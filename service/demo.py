@@ -22,6 +22,7 @@ from typing import Any
 
 from drivers.sim.servers import ImuFormat
 from service.connections import apply_overrides, build_drivers
+from service.parts import part_judge
 from service.profiles import load_profile
 from service.runner import RunError, RunResult, SlotRequest, execute_run
 from service.sequencer import Progress
@@ -134,6 +135,7 @@ async def run_demo(
                 [load_profile(name) for name in profiles],
                 raw_dir=raw_dir,
                 on_progress=on_progress,
+                judge=part_judge(),
             )
             result.wall_s = time.monotonic() - started
         finally:

@@ -39,9 +39,9 @@ from service.engine_requests import (
     load_profiles,
 )
 from service.events import Event, EventHub
-from service.parts import load_part
+from service.parts import part_judge
 from service.profiles import Profile, predict_step_durations
-from service.records import CalibrationRecord, WindowRecord
+from service.records import WindowRecord
 from service.run_view import LiveRun, run_calibrations, run_view
 from service.runner import (
     RunError,
@@ -344,7 +344,7 @@ class RunEngine:
                         hooks=hooks,
                         control=live.control,
                         journal=journal,
-                        judge=self._judge,
+                        judge=part_judge(self.parts_dir),
                         skip_steps=live.skip_steps,
                     )
                 with contextlib.suppress(TableUnavailable):
@@ -392,17 +392,6 @@ class RunEngine:
             self._imu_health[slot["slot"]] = {"connected": True, "error": None}
             imus[slot["slot"]] = imu
         return imus
-
-    def _judge(self, record: CalibrationRecord, part: str) -> CalibrationRecord:
-        limits = load_part(part, self.parts_dir)
-        verdict = limits.evaluate(record)
-        return dataclasses.replace(
-            record,
-            part=part,
-            limits_version=verdict.limits_version,
-            passed=verdict.passed,
-            failures=[failure.as_dict() for failure in verdict.failures],
-        )
 
     def _on_progress(self, live: LiveRun, progress: Progress) -> None:
         live.progress = progress

@@ -9,7 +9,9 @@ the file, the field and the value.
 
 from __future__ import annotations
 
+import dataclasses
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
@@ -166,6 +168,17 @@ class PartLimits:
         ]
         return Verdict(self.part, self.limits_version, not failures, tuple(failures))
 
+    def judge(self, record: CalibrationRecord) -> CalibrationRecord:
+        """``record`` with this part's verdict on it (part, limits version, pass, failures)."""
+        verdict = self.evaluate(record)
+        return dataclasses.replace(
+            record,
+            part=self.part,
+            limits_version=verdict.limits_version,
+            passed=verdict.passed,
+            failures=[failure.as_dict() for failure in verdict.failures],
+        )
+
     def _parameter_failures(self, record: CalibrationRecord) -> list[Failure]:
         failures = []
         for name, (low, high) in self.params.items():
@@ -210,6 +223,17 @@ def _first_error(error: ValidationError) -> str:
     shown = "" if isinstance(value, dict) else f" (got {value!r})"
     extra = f" [+{more} more]" if more else ""
     return f"{where}: {first['msg'].removeprefix('Value error, ')}{shown}{extra}"
+
+
+def part_judge(
+    parts_dir: Path | None = None,
+) -> Callable[[CalibrationRecord, str], CalibrationRecord]:
+    """(record, part) -> the record judged against that part's limits file in ``parts_dir``."""
+
+    def judge(record: CalibrationRecord, part: str) -> CalibrationRecord:
+        return load_part(part, parts_dir).judge(record)
+
+    return judge
 
 
 def known_parts(parts_dir: Path | None = None) -> list[str]:

@@ -189,11 +189,13 @@ async def execute_run(
     raw_dir: Path | None = None,
     on_progress: Callable[[Progress], None] | None = None,
     abort: asyncio.Event | None = None,
+    judge: Judge | None = None,
 ) -> RunResult:
     """Calibrate the requested slots: connect, run every profile, commit windows, solve, close.
 
     Setting ``abort`` stops the run at the next poll; the table is brought to
     a safe stop and the run is marked aborted, its committed windows kept.
+    ``judge`` puts each slot's part verdict on its calibration (None: no verdict).
     """
     started = time.monotonic()
     busy = store.running_run(station.name)
@@ -221,6 +223,7 @@ async def execute_run(
             raw_dir=raw_dir,
             hooks=RunHooks(progress=on_progress),
             control=RunControl(abort=abort or asyncio.Event()),
+            judge=judge,
         )
     finally:
         await _close_links(table, imus.values(), station.turntable.timeout_s)

@@ -103,16 +103,10 @@ def judge_and_store(
 ) -> CalibrationRecord:
     """Judge ``record`` against ``limits`` as the run engine does, store it as the unit's next
     version and mark its run slot completed."""
-    verdict = limits.evaluate(record)
-    judged = dataclasses.replace(
-        record,
-        profile_hash=combined_hash(simulated_profiles()),
-        part=PART,
-        limits_version=verdict.limits_version,
-        passed=verdict.passed,
-        failures=[failure.as_dict() for failure in verdict.failures],
+    judged = limits.judge(record)
+    stored = store.add_calibration(
+        dataclasses.replace(judged, profile_hash=combined_hash(simulated_profiles()))
     )
-    stored = store.add_calibration(judged)
     store.set_slot_status(run_id, slot, "completed")
     return stored
 

@@ -1,5 +1,6 @@
 """The command-line contract: profile check, run --json, errors as one line."""
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -9,6 +10,7 @@ from typer.testing import CliRunner
 
 from service.cli import app
 from service.store import Store
+from tests.service.store.test_store import PROFILES, calibration
 
 runner = CliRunner()
 
@@ -62,8 +64,10 @@ def test_run_writes_the_json_contract(tmp_path: Path) -> None:
         "--serial",
         "1=0388A1F2",
     ]
-    arguments += ["--config", str(station), "--lot", "L-7", "--json", str(out)]
-    result = runner.invoke(app, [*arguments, "--db", str(tmp_path / "db.sqlite")])
+    arguments += ["--config", str(station), "--lot", "L-7", "--part", "SIM-IMU"]
+    result = runner.invoke(
+        app, [*arguments, "--json", str(out), "--db", str(tmp_path / "db.sqlite")]
+    )
     assert result.exit_code == 0, result.output
     payload = json.loads(out.read_text())
     assert set(payload) == {"run_id", "units", "wall_s"}
@@ -73,7 +77,24 @@ def test_run_writes_the_json_contract(tmp_path: Path) -> None:
     assert set(unit["params"]["gyro.K.zz"]) == {"estimate", "sigma", "true"}
     assert set(unit["residual_rms"]) == set(unit["condition"]) == {"accel", "gyro"}
     shown = runner.invoke(app, ["show", "0388A1F2", "--db", str(tmp_path / "db.sqlite")])
-    assert (shown.exit_code == 0 and "0388A1F2" not in shown.output.splitlines()[0]) or True
+    assert shown.exit_code == 0, shown.output
+    assert "0388A1F2" in shown.output
+    with Store.open(tmp_path / "db.sqlite") as store:
+        (record,) = store.history("0388A1F2")
+    # --part judges the unit against the part's limits file (the simulated truths lie
+    # some 6 sigma of the truth spread inside SIM-IMU's limits).
+    assert (record.part, record.passed, record.failures) == ("SIM-IMU", True, [])
+    assert record.limits_version is not None
+
+
+def test_an_unknown_part_is_refused_before_anything_moves(tmp_path: Path) -> None:
+    db = tmp_path / "db.sqlite"
+    arguments = ["run", "--profile", "accel-24", "--serial", "1=0388A1F2", "--part", "NO-SUCH"]
+    result = runner.invoke(app, [*arguments, "--db", str(db)])
+    assert result.exit_code == 2
+    assert "unknown part 'NO-SUCH'" in result.output
+    with Store.open(db) as store:
+        assert store.runs() == []
 
 
 def test_unknown_serial_and_unwritable_store(tmp_path: Path) -> None:
@@ -119,3 +140,17 @@ def test_raw_samples_are_kept_with_their_hash(tmp_path: Path) -> None:
         counter = arrays["slot1/counter"]
         assert arrays["slot1/angular_rate"].shape == (len(counter), 3)
         assert np.all(np.diff(counter) == 1)
+
+
+def test_show_lists_a_unit_whose_only_version_failed(tmp_path: Path) -> None:
+    db = tmp_path / "db.sqlite"
+    with Store.open(db) as store:
+        store.add_unit("S-FAIL", "SIM-IMU", "L-1")
+        run_id = store.create_run("st", PROFILES, "ab12", {}, [(1, "S-FAIL", "L-1", "SIM-IMU")])
+        failures = [{"check": "accel.b.x", "message": "accel.b.x outside"}]
+        record = calibration("S-FAIL", run_id, [])
+        store.add_calibration(dataclasses.replace(record, passed=False, failures=failures))
+        assert store.active_version("S-FAIL") is None
+    shown = runner.invoke(app, ["show", "S-FAIL", "--db", str(db)])
+    assert shown.exit_code == 0, shown.output
+    assert "S-FAIL" in shown.output and "failed" in shown.output

@@ -30,6 +30,10 @@ class TimingError(ValueError):
     """Too little data to relate the clocks."""
 
 
+class TimeBaseError(ValueError):
+    """The measured rates settle on no time base: the fit did not converge."""
+
+
 @dataclass(frozen=True)
 class ClockMap:
     """``host_time = intercept_s + slope * sample_time`` (lower envelope of arrivals).
@@ -130,6 +134,40 @@ def _parameter_derivatives(
     return [along_trajectory, along_trajectory * tau[:, None], *angle_partials]
 
 
+COARSE_SPAN_SIGMAS = 4.0
+"""The coarse offset search covers this many prior sigmas either side of zero."""
+COARSE_STEP_DEG = 45.0
+"""Spacing of the coarse offset search: this much turn of the fastest axis."""
+COARSE_MAX_POINTS = 201
+
+
+def _coarse_offset(
+    measured: FloatArray,
+    predict: Prediction,
+    axis_rate_deg_s: FloatArray,
+    prior_offset_sigma_s: float,
+) -> float:
+    """The grid offset (s) whose trajectory leaves the least residual, K and b free.
+
+    Gauss-Newton only finds the minimum of the basin it starts in, and a loaded
+    host can put the clocks off by more than a basin (a fraction of a turn of
+    the fastest axis): so the start comes from a grid over the prior's range.
+    """
+    fastest = float(np.max(np.abs(axis_rate_deg_s)))
+    span = COARSE_SPAN_SIGMAS * prior_offset_sigma_s
+    if fastest == 0.0 or span * fastest < COARSE_STEP_DEG:
+        return 0.0
+    half = min(int(np.ceil(span * fastest / COARSE_STEP_DEG)), COARSE_MAX_POINTS // 2)
+    offsets = np.linspace(-span, span, 2 * half + 1)
+    ones = np.ones(len(measured))
+    misfits = []
+    for offset in offsets:
+        rate, _ = predict(float(offset), 0.0, np.zeros(3))
+        residual = _projector_residual(np.column_stack([ones, rate]), measured)
+        misfits.append(float(np.sum(residual**2)))
+    return float(offsets[int(np.argmin(misfits))])
+
+
 def estimate_time_base(
     measured_rate: FloatArray,
     tau_s: FloatArray,
@@ -138,15 +176,16 @@ def estimate_time_base(
     prior_offset_sigma_s: float,
     prior_phase_sigma_deg: FloatArray,
     prior_scale_sigma: float = 1e-4,
-    iterations: int = 10,
+    iterations: int = 30,
 ) -> TimeBase:
     """Time offset, clock-rate error and per-axis phases from the measured rates.
 
     Model per window: ``y(t) = K w(trajectory) + b`` with K and b the window's
     own (so scale and misalignment errors of the IMU cannot bias the time base).
-    Gauss-Newton with Gaussian priors ``0 +- prior sigma``: the phase priors are
-    what the encoder readings themselves tell of each axis's angle (a zero sigma
-    holds that phase at zero).
+    Gauss-Newton with Gaussian priors ``0 +- prior sigma``, started from a coarse
+    search of the offset: the phase priors are what the encoder readings
+    themselves tell of each axis's angle (a zero sigma holds that phase at zero).
+    TimeBaseError if it has not converged after ``iterations`` steps.
     """
     measured = np.asarray(measured_rate, dtype=float)
     tau = np.asarray(tau_s, dtype=float)
@@ -162,6 +201,7 @@ def estimate_time_base(
     prior_information = np.diag(1.0 / prior_variances)
     covariance = np.diag(prior_variances)
     state = np.zeros(5)
+    state[0] = _coarse_offset(measured, predict, rates, prior_offset_sigma_s)
     for _ in range(iterations):
         rate, angle_partials = predict(float(state[0]), float(state[1]), state[2:])
         basis = np.column_stack([np.ones(n), rate])
@@ -184,6 +224,13 @@ def estimate_time_base(
         state = state + step
         if np.all(np.abs(step[free]) < 1e-3 * np.sqrt(np.diag(covariance))):
             break
+    else:
+        # Still stepping (often at the step limit) after every iteration: the table did
+        # not follow the trajectory its readings describe, e.g. it started late.
+        raise TimeBaseError(
+            f"time base did not converge in {iterations} steps: offset {state[0]:.4f} s, "
+            f"last offset step {step[0]:.2e} s"
+        )
     full_covariance = np.zeros((5, 5))
     full_covariance[np.ix_(free, free)] = covariance
     derivatives = _parameter_derivatives(angle_partials, rates, tau)  # of the last iterate

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from service import kinematics
 from service.kinematics import Geometry
 from service.records import Vector3, WindowKind, WindowRecord
-from service.timing import ClockMap, TimeBase, estimate_time_base
+from service.timing import ClockMap, TimeBase, TimeBaseError, estimate_time_base
 
 FloatArray = NDArray[np.float64]
 
@@ -233,14 +233,17 @@ def reduce_window(
             partials = np.stack([(rate_at(position + d) - rate) / ANGLE_STEP_DEG for d in steps])
             return rate, partials
 
-        time_base = estimate_time_base(
-            samples.angular_rate,
-            tau,
-            fit.rate_deg_s,
-            predict,
-            clock.spread_s,
-            fit.angle_sigma_deg,
-        )
+        try:
+            time_base = estimate_time_base(
+                samples.angular_rate,
+                tau,
+                fit.rate_deg_s,
+                predict,
+                clock.spread_s,
+                fit.angle_sigma_deg,
+            )
+        except TimeBaseError as error:
+            raise WindowQualityError(f"measured rates fit no time base: {error}") from None
         position = trajectory(time_base.offset_s, time_base.scale, time_base.phase_deg)
         force, rate, _ = _references(context, position, rates)
         rate_std = _affine_residual_std(rate, samples.angular_rate)

@@ -8,6 +8,7 @@ shows the fit doing the work.
 """
 
 import numpy as np
+import pytest
 
 from service import kinematics
 from service.timing import ClockMap
@@ -15,6 +16,7 @@ from service.windows import (
     SlotKinematics,
     TableTrack,
     WindowHeader,
+    WindowQualityError,
     WindowSamples,
     reduce_window,
 )
@@ -51,8 +53,13 @@ def true_rate(slot: SlotKinematics, angles_deg: np.ndarray) -> np.ndarray:
     return kinematics.to_imu_axes(rate, slot.mounting)
 
 
-def window(seed: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """(true window-mean rate, reduce_window's reference and sigma, and the readings' own)."""
+def window(
+    seed: int, clock_error_s: float = 0.0, spread_s: float = 0.01
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(true window-mean rate, reduce_window's reference and sigma, and the readings' own).
+
+    ``clock_error_s`` is how late the clock map puts every encoder reading on the
+    sample clock, ``spread_s`` the arrival spread the map claims."""
     rng = np.random.default_rng(seed)
     slot = context()
     time = np.arange(round(DURATION_S * RATE_HZ)) / RATE_HZ
@@ -68,14 +75,14 @@ def window(seed: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     )
     reading_time = np.arange(0.05, DURATION_S, 0.05)
     jitter = rng.normal(0.0, 0.001, (len(reading_time), 3))
-    reported = reading_time[:, None] + READING_ERRORS_S + jitter
+    reported = reading_time[:, None] + READING_ERRORS_S + jitter + clock_error_s
     track = TableTrack(
         host_time_s=reported,
         position_deg=(START_DEG + np.outer(reading_time, AXIS_RATES_DEG_S)) % 360.0,
         rate_deg_s=np.broadcast_to(AXIS_RATES_DEG_S, reported.shape).copy(),
         round_trip_s=np.full(len(reading_time), ROUND_TRIP_S),
     )
-    clock = ClockMap(slope=1.0, intercept_s=0.0, spread_s=0.01)
+    clock = ClockMap(slope=1.0, intercept_s=0.0, spread_s=spread_s)
     record = reduce_window(WindowHeader(1, 1, 1, "p", 1), "rate", samples, track, clock, slot)
     readings_only = true_rate(
         slot, START_DEG - READING_ERRORS_S * AXIS_RATES_DEG_S + angles - START_DEG
@@ -98,3 +105,21 @@ def test_per_axis_reading_errors_are_fitted_out() -> None:
         )
         # What the readings alone would have given is hundreds of sigmas off.
         assert np.max(np.abs(result["readings_only"] - truth) / sigma) > 50.0
+
+
+def test_a_clock_map_off_by_seconds_is_found() -> None:
+    """A loaded host can leave the clock map seconds off (here 5 s: many turns of the
+    200 deg/s axis, and more than Gauss-Newton travels from zero in its clipped steps):
+    the coarse offset search over the map's own spread finds the right basin, and the
+    reference is honest again."""
+    for seed in range(2):
+        truth, result = window(seed, clock_error_s=5.0, spread_s=2.0)
+        error = (result["reference"] - truth) / result["sigma"]
+        assert np.all(np.abs(error) < 4.0), (seed, error)
+
+
+def test_a_window_whose_time_base_is_not_found_is_refused() -> None:
+    """The same 5 s error under a clock map claiming 10 ms: no time base fits, and the
+    window is refused (the sequencer takes it again) instead of kept with a wrong one."""
+    with pytest.raises(WindowQualityError, match="no time base"):
+        window(0, clock_error_s=5.0, spread_s=0.01)

@@ -438,7 +438,10 @@ def report(
             sys.stdout.buffer.write(document)
             return
         target = out or Path(report_filename(lot, report_format))
-        target.write_bytes(document)
+        try:
+            target.write_bytes(document)
+        except OSError as error:
+            fail(f"cannot write the report to {target}: {error.strerror or error}")
         errors.print(f"lot {lot}: {report_format} report written to {target}", highlight=False)
 
     guarded(body)

@@ -268,7 +268,8 @@ class CalibrationResiduals(BaseModel):
 
 
 class LotSummary(BaseModel):
-    """Counts over a lot's units; passed/failed from each unit's newest version."""
+    """Counts over a lot's units; passed/failed by each unit's active version, else its newest
+    (not counted when that newest was revoked)."""
 
     lot: str
     part: str = Field(description="The lot's part number (several: sorted, comma-separated).")
@@ -284,7 +285,9 @@ class LotUnit(BaseModel):
     part: str
     active_version: int | None
     latest_version: int | None
-    passed: bool | None = Field(description="Verdict of the newest version.")
+    passed: bool | None = Field(
+        description="Verdict of the active version, else of the newest (null: none, or revoked)."
+    )
     approval: Literal["pending", "approved", "revoked"] | None = Field(
         description="Review state of the active version (null: none is active)."
     )

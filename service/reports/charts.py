@@ -34,12 +34,11 @@ def _axes(
     x_axis, y_axis = XValueAxis(), YValueAxis()
     x_axis.setPosition(LEFT, BOTTOM, width)
     y_axis.setPosition(LEFT, BOTTOM, height)
+    x_axis.maximumTicks = 6
     for axis, (low, high) in ((x_axis, x_range), (y_axis, y_range)):
         axis.valueMin, axis.valueMax = low, high
         axis.labels.fontName, axis.labels.fontSize = FONT, 6
         axis.configure([[low, high]])
-    x_axis.maximumTicks = 6
-    x_axis.configure([list(x_range)])
     drawing.add(x_axis)
     drawing.add(y_axis)
     return x_axis, y_axis
@@ -94,8 +93,20 @@ def histogram(summary: ParameterSummary, width: float = 250, height: float = 150
     return drawing
 
 
+PARETO_BARS = 20
+"""Most reasons drawn; the rest are one "other" bar (the table lists them all)."""
+
+
 def pareto_chart(bars: Sequence[ParetoBar], width: float = 480) -> Drawing:
     """Failure reasons as horizontal bars, most frequent on top, with the cumulative share."""
+    if len(bars) > PARETO_BARS:
+        rest = bars[PARETO_BARS - 1 :]
+        other = ParetoBar(
+            f"{len(rest)} other reasons",
+            sum(bar.count for bar in rest),
+            rest[-1].cumulative_percent,
+        )
+        bars = [*bars[: PARETO_BARS - 1], other]
     row = 14.0
     label_width = 190.0
     drawing = Drawing(width, row * len(bars) + 26)

@@ -1,7 +1,8 @@
 """The lot report as CSV: one row per unit (and per superseded version when asked for).
 
-Columns: the unit, its status and the version's role (reported or superseded), the
-version and its verdict, then each of the 24
+Columns: the unit, its status and the version's role (reported; with superseded
+versions asked for, also superseded or newer: a later version that is not the
+unit's active one), the version and its verdict, then each of the 24
 parameters and its 1-sigma in report units (the unit in the heading), then
 residual RMS and condition numbers. Numbers are written in full precision;
 cells of a unit without a calibration are empty.
@@ -13,16 +14,18 @@ import csv
 import io
 
 from service.parts import PARAMETER_NAMES, TRIADS
-from service.reports.lot import LotReport, ReportedCalibration
+from service.reports.lot import LotReport
+from service.reports.members import ReportedCalibration
 from service.units import report_scale
 
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
 UNIT_COLUMNS = ("lot", "serial", "part", "status", "version_role")
 CALIBRATION_COLUMNS = (
     "version",
     "verdict",
     "active",
     "approval",
-    "approved_by",
+    "reviewed_by",
     "station",
     "run_id",
     "calibrated_at",
@@ -43,6 +46,12 @@ def csv_columns() -> list[str]:
     return columns
 
 
+def text(value: str) -> str:
+    """A text cell that a spreadsheet will not run: a leading ``= + - @`` (or tab, CR)
+    is escaped with an apostrophe, as OWASP advises against CSV formula injection."""
+    return f"'{value}" if value[:1] in FORMULA_STARTS else value
+
+
 def _calibration_cells(entry: ReportedCalibration, outliers: list[str]) -> list[object]:
     record = entry.record
     cells: list[object] = [
@@ -50,8 +59,8 @@ def _calibration_cells(entry: ReportedCalibration, outliers: list[str]) -> list[
         {True: "passed", False: "failed", None: ""}[record.passed],
         "yes" if entry.active else "no",
         entry.approval,
-        entry.approved_by,
-        entry.station,
+        text(entry.reviewed_by),
+        text(entry.station),
         record.run_id,
         record.created_at,
         "" if record.limits_version is None else record.limits_version,
@@ -71,17 +80,18 @@ def render_csv(report: LotReport) -> bytes:
     for outlier in report.outliers:
         flagged.setdefault((outlier.serial, outlier.version), []).append(outlier.parameter)
     units = {line.serial: line for line in report.units}
-    reported = {
-        (line.serial, line.calibration.record.version)
+    reported_version = {
+        line.serial: line.calibration.record.version
         for line in report.units
         if line.calibration is not None
     }
+    reported = set(reported_version.items())
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(csv_columns())
     blank = [""] * (len(csv_columns()) - len(UNIT_COLUMNS))
     for line in report.units:
-        head = [report.lot, line.serial, line.part, line.status]
+        head = [text(report.lot), text(line.serial), text(line.part), line.status]
         entry = line.calibration
         if entry is None:
             writer.writerow([*head, "", *blank])
@@ -93,6 +103,7 @@ def render_csv(report: LotReport) -> bytes:
         if (record.serial, record.version) not in reported:
             own = flagged.get((record.serial, record.version), [])
             unit = units[record.serial]
-            head = [report.lot, record.serial, unit.part, unit.status, "superseded"]
+            role = "superseded" if record.version < reported_version[record.serial] else "newer"
+            head = [text(report.lot), text(record.serial), text(unit.part), unit.status, role]
             writer.writerow([*head, *_calibration_cells(entry, own)])
     return buffer.getvalue().encode("utf-8")

@@ -60,6 +60,7 @@ GRID = TableStyle(
 )
 PLOTS_PER_ROW = 4
 TABLE_TITLE = STYLES["Heading3"].clone("table_title", keepWithNext=1)
+CELL = STYLES["BodyText"].clone("cell", fontName="Helvetica", fontSize=7, leading=8.5)
 
 
 def _numbered_canvas(footer: str) -> type[Canvas]:
@@ -92,7 +93,15 @@ def _table(table: TextTable, long: bool = False) -> list[Flowable]:
     if not table.rows:
         return [title, Paragraph("none", STYLES["BodyText"])]
     kind = LongTable if long else Table
-    body = kind([table.columns, *table.rows], repeatRows=1, hAlign="LEFT")
+    rows: list[list[Any]] = [list(row) for row in table.rows]
+    widths: list[float | None] | None = None
+    if table.wrapped is not None:
+        column, share = table.wrapped
+        widths = [None] * len(table.columns)
+        widths[column] = share * (PAGE[0] - 2 * MARGIN)
+        for row in rows:
+            row[column] = Paragraph(escape(row[column]), CELL)
+    body = kind([table.columns, *rows], colWidths=widths, repeatRows=1, hAlign="LEFT")
     body.setStyle(GRID)
     body.setStyle(TableStyle([("ALIGN", (table.text_columns, 0), (-1, -1), "RIGHT")]))
     return [title, body]
@@ -110,7 +119,7 @@ def _grid(drawings: list[Drawing]) -> Table:
 
 
 def _header(report: LotReport) -> list[Flowable]:
-    cell = STYLES["BodyText"].clone("cell", fontSize=8, leading=10)
+    cell = STYLES["BodyText"].clone("header_cell", fontSize=8, leading=10)
     rows = [
         [Paragraph(f"<b>{escape(label)}</b>", cell), Paragraph(escape(value), cell)]
         for label, value in header_fields(report)

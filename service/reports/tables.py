@@ -12,7 +12,8 @@ from datetime import UTC, datetime
 import numpy as np
 
 from service.parts import TRIADS
-from service.reports.lot import STATUSES, LotReport, ReportedCalibration
+from service.reports.lot import LotReport
+from service.reports.members import STATUSES, ReportedCalibration
 from service.reports.statistics import FloatArray
 from service.units import report_scale
 
@@ -25,19 +26,21 @@ class TextTable:
     """A titled table: column headings and rows of cells, all text.
 
     The first ``text_columns`` columns are words (aligned left), the rest numbers
-    (aligned right). A heading may break its line at a newline.
+    (aligned right). A heading may break its line at a newline. ``wrapped`` is a
+    column of free text, wrapped on paper at that share of the text width.
     """
 
     title: str
     columns: list[str]
     rows: list[list[str]]
     text_columns: int = 1
+    wrapped: tuple[int, float] | None = None
 
 
 def number(value: float | None, digits: int = 4) -> str:
     """``value`` to about ``digits`` significant figures in fixed point; the dash for None.
 
-    Report units keep lot values between 1e-4 and 1e6, so no exponents are needed
+    Report units keep lot values between 1e-4 and 1e7, so no exponents are needed
     there; values outside that range (or not finite) use the general format.
     """
     if value is None:
@@ -59,6 +62,15 @@ def moment(timestamp: str) -> str:
     return datetime.fromisoformat(timestamp).astimezone(UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
 
 
+def moved_units(report: LotReport, shown: int = 10) -> str:
+    """The units calibrated here whose home version is in another lot (the first few)."""
+    if not report.moved:
+        return "none"
+    listed = "; ".join(f"{serial} to {lot}" for serial, lot in report.moved[:shown])
+    more = f"; and {len(report.moved) - shown} more" if len(report.moved) > shown else ""
+    return f"{len(report.moved)} ({listed}{more})"
+
+
 def header_fields(report: LotReport) -> list[tuple[str, str]]:
     """(label, value) pairs of the report's header."""
     verdicts = ", ".join(str(version) for version in report.verdict_limits_versions) or MISSING
@@ -76,6 +88,7 @@ def header_fields(report: LotReport) -> list[tuple[str, str]]:
         ("Calibrated", f"{moment(report.first_calibration)} to {moment(report.last_calibration)}"),
         ("Approved by", ", ".join(report.approvers) or "nobody yet"),
         ("Calibrations in the statistics", f"{len(report.calibrations)} ({scope})"),
+        ("Moved to other lots", moved_units(report)),
         ("Generated", moment(report.generated_at)),
     ]
 
@@ -100,7 +113,8 @@ def pareto_table(report: LotReport) -> TextTable:
 
 
 def parameter_table(report: LotReport) -> TextTable:
-    """Per parameter: n, mean, std, min, max, the limits, Cpk and Ppk, outliers."""
+    """Per parameter: n, mean, std, min, max, the within-lot sigma behind Cpk, the limits,
+    Cpk and Ppk, outliers."""
     outliers: dict[str, int] = {}
     for outlier in report.outliers:
         outliers[outlier.parameter] = outliers.get(outlier.parameter, 0) + 1
@@ -116,6 +130,7 @@ def parameter_table(report: LotReport) -> TextTable:
                 number(stats.std),
                 number(stats.minimum),
                 number(stats.maximum),
+                number(stats.sigma_within),
                 MISSING if limits is None else f"{limits[0]:g}",
                 MISSING if limits is None else f"{limits[1]:g}",
                 index(stats.cpk),
@@ -123,7 +138,7 @@ def parameter_table(report: LotReport) -> TextTable:
                 str(outliers.get(summary.name, 0)),
             ]
         )
-    columns = ["Parameter", "Unit", "n", "Mean", "Std", "Min", "Max"]
+    columns = ["Parameter", "Unit", "n", "Mean", "Std", "Min", "Max", "Sigma within"]
     columns += ["Low limit", "High limit", "Cpk", "Ppk", "Outliers"]
     return TextTable("Parameters", columns, rows, text_columns=2)
 
@@ -186,7 +201,8 @@ def attention_table(report: LotReport) -> TextTable:
         for line in report.units
         if line.status != "passed"
     ]
-    return TextTable("Units that did not pass", ["Serial", "Status", "Reason"], rows, 3)
+    columns = ["Serial", "Status", "Reason"]
+    return TextTable("Units that did not pass", columns, rows, 3, wrapped=(2, 0.7))
 
 
 def _calibration_cells(entry: ReportedCalibration | None) -> list[str]:
@@ -195,7 +211,7 @@ def _calibration_cells(entry: ReportedCalibration | None) -> list[str]:
     record = entry.record
     return [
         str(record.version),
-        entry.approval + (f" ({entry.approved_by})" if entry.approved_by else ""),
+        entry.approval + (f" ({entry.reviewed_by})" if entry.reviewed_by else ""),
         entry.station,
         record.created_at[:10],
         *(number(entry.residual_rms[triad], 3) for triad in TRIADS),
@@ -213,4 +229,4 @@ def unit_table(report: LotReport) -> TextTable:
     rows = [
         [line.serial, line.status, *_calibration_cells(line.calibration)] for line in report.units
     ]
-    return TextTable("Units", columns, rows, text_columns=6)
+    return TextTable("Units", columns, rows, text_columns=6, wrapped=(3, 0.12))

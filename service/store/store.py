@@ -137,8 +137,9 @@ class Store(AccessTables, JournalTables, LotTables, ReviewTables):
         """Units (all, or one lot's) by serial with their calibration state, in two queries.
 
         Each: serial, part, lot, ``active_version``, ``latest_version``, ``passed``
-        (the verdict of the active version, or of the newest when none is active, as
-        the lot report counts it) and ``approval`` (of the active version).
+        (the verdict of the active version, or of the newest when none is active; None
+        when that newest was revoked, as the lot report counts it) and ``approval``
+        (of the active version).
         """
         active, latest = calibrations.alias("active"), calibrations.alias("latest")
         newest = (
@@ -178,10 +179,13 @@ class Store(AccessTables, JournalTables, LotTables, ReviewTables):
             for review in conn.execute(reviews).mappings():
                 reviewed.setdefault(review["serial"], []).append(dict(review))
         for unit in found:
-            unit["passed"] = None if unit["passed"] is None else bool(unit["passed"])
             version = unit["active_version"]
             own = reviewed.get(unit["serial"], [])
             unit["approval"] = None if version is None else approval(own, version)
+            newest = unit["latest_version"]
+            withdrawn = version is None and newest and approval(own, newest) == "revoked"
+            verdict = unit["passed"]
+            unit["passed"] = None if verdict is None or withdrawn else bool(verdict)
         return found
 
     # -- runs ----------------------------------------------------------------

@@ -28,14 +28,17 @@ def unit_states(store: Store) -> dict[str, dict[str, Any]]:
         serial = unit["serial"]
         active = store.active_version(serial)
         history = store.history(serial)
+        reviews = store.reviews(serial)
+        reported = (history[active - 1] if active else history[-1]) if history else None
+        withdrawn = reported is not None and approval(reviews, reported.version) == "revoked"
         states[serial] = {
             "serial": serial,
             "part": unit["part"],
             "lot": unit["lot"],
             "active_version": active,
             "latest_version": history[-1].version if history else None,
-            "passed": (history[active - 1] if active else history[-1]).passed if history else None,
-            "approval": None if active is None else approval(store.reviews(serial), active),
+            "passed": None if reported is None or withdrawn else reported.passed,
+            "approval": None if active is None else approval(reviews, active),
         }
     return states
 

@@ -104,3 +104,16 @@ def test_an_unknown_format_is_refused(
     assert result.exit_code == 2
     assert "docx" in result.output
     assert files_in(tmp_path) == []
+
+
+def test_an_unwritable_out_file_is_a_one_line_error(tmp_path: Path) -> None:
+    db = tmp_path / "db.sqlite"
+    with Store.open(db) as store:
+        add_simulated_lot(store, "L-OUT", 3, seed=5)
+    target = tmp_path / "missing" / "report.pdf"
+    result = runner.invoke(
+        app, ["report", "--lot", "L-OUT", "--format", "pdf", "--out", str(target), "--db", str(db)]
+    )
+    assert result.exit_code == 2
+    assert "cannot write the report to" in result.output and "missing" in result.output
+    assert not target.parent.exists()

@@ -22,7 +22,7 @@ from drivers.sim.imu_model import ImuTruth, parameter_truth
 from service.parts import PARTS_DIR
 from service.profiles import load_profile
 from service.records import CalibrationRecord
-from service.reports.lot import LotReport, LotReportError, build_lot_report
+from service.reports.lot import MIN_OUTLIER_COUNT, LotReport, LotReportError, build_lot_report
 from service.simulated_lot import (
     PART,
     PROFILES,
@@ -280,6 +280,65 @@ def test_a_unit_whose_only_calibration_was_revoked_is_not_counted_as_passed(
     assert report.counts["revoked"] == 1
     assert revoked not in {entry.record.serial for entry in report.calibrations}
     assert all(summary.capability.count == len(units) - 1 for summary in report.parameters)
+
+
+def test_a_revoked_unit_shows_who_revoked_it_and_is_no_approval(store: Store) -> None:
+    units = add_simulated_lot(store, "L-REV2", 4, seed=16, approver="alice")
+    store.review_calibration(units[1].serial, 1, "revoke", "carol", "fixture was loose")
+    for unit in units[2:]:
+        store.review_calibration(unit.serial, 1, "revoke", "carol", "wrong profile")
+    report = build_lot_report(store, "L-REV2")
+    line = next(line for line in report.units if line.serial == units[1].serial)
+    assert line.note == "revoked by carol: fixture was loose"
+    assert line.calibration is not None and line.calibration.reviewed_by == "carol"
+    assert report.approvers == ["alice"]  # units[0] only: the others were revoked since
+
+
+def test_a_lot_whose_every_calibration_was_revoked_has_nothing_to_report(store: Store) -> None:
+    units = add_simulated_lot(store, "L-ALLREV", 2, seed=17)
+    for unit in units:
+        store.review_calibration(unit.serial, 1, "revoke", "carol", "fixture was loose")
+    with pytest.raises(LotReportError, match="revoked"):
+        build_lot_report(store, "L-ALLREV")
+
+
+def test_a_unit_belongs_to_the_lot_of_its_home_version(store: Store) -> None:
+    """Recalibrated in another lot, a unit counts there (the lot of its active version)
+    and is listed as moved here; moved without a new calibration, it still counts in
+    the lot its active version was made in."""
+    first = add_simulated_lot(store, "L-A", 3, seed=21)
+    second = add_simulated_lot(store, "L-C", 3, seed=22)
+    mover, stayer = first[0], second[0]
+    store.add_unit(mover.serial, PART, "L-B")
+    recalibrate(store, mover, "L-B", seed=23)
+    store.add_unit(stayer.serial, PART, "L-D")
+    report_a, report_b = build_lot_report(store, "L-A"), build_lot_report(store, "L-B")
+    assert [line.serial for line in report_a.units] == [unit.serial for unit in first[1:]]
+    assert report_a.moved == [(mover.serial, "L-B")]
+    assert all(entry.record.serial != mover.serial for entry in report_a.calibrations)
+    (line,) = report_b.units
+    assert line.serial == mover.serial and line.calibration is not None
+    assert line.calibration.record.version == 2
+    assert len(build_lot_report(store, "L-C").units) == 3
+    with pytest.raises(LotReportError, match="no unit belongs to it"):
+        build_lot_report(store, "L-D")
+
+
+def test_the_part_is_the_one_the_run_slot_recorded(store: Store) -> None:
+    """Re-registering a unit under another part does not make its old lot mixed."""
+    units = add_simulated_lot(store, "L-E", 3, seed=24)
+    store.add_unit(units[0].serial, "OTHER-IMU", "L-E")
+    report = build_lot_report(store, "L-E")
+    assert report.part == PART and {line.part for line in report.units} == {PART}
+
+
+def test_a_tiny_lot_flags_no_outliers(store: Store) -> None:
+    """Below MIN_OUTLIER_COUNT values the MAD is one of a couple of gaps: nothing is
+    scored, even for a value far out."""
+    add_simulated_lot(store, "L-TINY", 5, seed=25, out_of_limits={0: {"accel.b.y": 75.0}})
+    report = build_lot_report(store, "L-TINY")
+    assert len(report.calibrations) < MIN_OUTLIER_COUNT
+    assert report.outliers == []
 
 
 def test_parameter_statistics_match_the_stored_records(

@@ -554,3 +554,31 @@ def test_every_format_shows_the_lot_name_verbatim(name: str, tmp_path: Path) -> 
         [tool("pdftotext"), "-layout", str(path), "-"], capture_output=True, text=True, check=True
     ).stdout
     assert text.splitlines()[0].strip() == f"Lot {name}: calibration report"
+
+
+def test_a_unit_failing_every_check_still_gives_a_pdf(tmp_path: Path) -> None:
+    """24 parameters out of limits (and more reasons than the Pareto chart draws): the PDF
+    renders, and its failure table lists every reason."""
+    with Store.open(tmp_path / "lot.sqlite") as store:
+        far = {name: 1e6 for name in NAMES}
+        add_simulated_lot(store, "L-ALLFAIL", 3, seed=31, out_of_limits={0: far})
+        document = lot_report(store, "L-ALLFAIL", "pdf")
+    path = tmp_path / "report.pdf"
+    path.write_bytes(document)
+    text = subprocess.run(
+        [tool("pdftotext"), "-layout", str(path), "-"], capture_output=True, text=True, check=True
+    ).stdout
+    for name in NAMES:
+        assert f"{name} outside limits" in text, name
+
+
+def test_csv_text_cells_cannot_become_formulas(tmp_path: Path) -> None:
+    with Store.open(tmp_path / "lot.sqlite") as store:
+        add_simulated_lot(store, "=HYPERLINK(1)", 2, seed=32, approver="+qe")
+        rows = list(csv.DictReader(io.StringIO(lot_report(store, "=HYPERLINK(1)", "csv").decode())))
+    assert {row["lot"] for row in rows} == {"'=HYPERLINK(1)"}
+    assert all(row["serial"].startswith("'=") for row in rows)
+    assert {row["reviewed_by"] for row in rows} == {"'+qe"}
+    numbers = [row[value_column(name)] for row in rows for name in NAMES]
+    assert any(cell.startswith("-") for cell in numbers)  # negative numbers are not escaped
+    assert all(math.isfinite(float(cell)) for cell in numbers)

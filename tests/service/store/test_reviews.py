@@ -162,3 +162,8 @@ def test_the_summary_verdict_is_the_active_versions_else_the_newest(
     store.review_calibration(SERIAL, 1, "revoke", "qe", "fixture loose")
     (summary,) = store.unit_summaries()
     assert (summary["active_version"], summary["passed"]) == (None, False)
+    add_version(store, run_id, passed=True)
+    store.review_calibration(SERIAL, 3, "revoke", "qe", "wrong fixture")
+    (summary,) = store.unit_summaries()
+    assert (summary["active_version"], summary["latest_version"]) == (None, 3)
+    assert summary["passed"] is None  # a revoked newest version counts neither way

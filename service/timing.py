@@ -139,11 +139,13 @@ COARSE_SPAN_SIGMAS = 4.0
 COARSE_STEP_DEG = 45.0
 """Spacing of the coarse offset search: this much turn of the fastest axis."""
 COARSE_MAX_POINTS = 201
+COARSE_SAMPLES = 400
+"""About this many samples of a window are enough to place the offset's basin."""
 
 
-def _coarse_offset(
+def coarse_offset(
     measured: FloatArray,
-    predict: Prediction,
+    rate_at_offset: Callable[[float], FloatArray],
     axis_rate_deg_s: FloatArray,
     prior_offset_sigma_s: float,
 ) -> float:
@@ -151,7 +153,8 @@ def _coarse_offset(
 
     Gauss-Newton only finds the minimum of the basin it starts in, and a loaded
     host can put the clocks off by more than a basin (a fraction of a turn of
-    the fastest axis): so the start comes from a grid over the prior's range.
+    the fastest axis): so its start comes from a grid over the prior's range.
+    ``measured`` (m, 3) and ``rate_at_offset(offset)`` (m, 3) may be a subsample.
     """
     fastest = float(np.max(np.abs(axis_rate_deg_s)))
     span = COARSE_SPAN_SIGMAS * prior_offset_sigma_s
@@ -162,8 +165,9 @@ def _coarse_offset(
     ones = np.ones(len(measured))
     misfits = []
     for offset in offsets:
-        rate, _ = predict(float(offset), 0.0, np.zeros(3))
-        residual = _projector_residual(np.column_stack([ones, rate]), measured)
+        residual = _projector_residual(
+            np.column_stack([ones, rate_at_offset(float(offset))]), measured
+        )
         misfits.append(float(np.sum(residual**2)))
     return float(offsets[int(np.argmin(misfits))])
 
@@ -177,13 +181,14 @@ def estimate_time_base(
     prior_phase_sigma_deg: FloatArray,
     prior_scale_sigma: float = 1e-4,
     iterations: int = 30,
+    start_offset_s: float = 0.0,
 ) -> TimeBase:
     """Time offset, clock-rate error and per-axis phases from the measured rates.
 
     Model per window: ``y(t) = K w(trajectory) + b`` with K and b the window's
     own (so scale and misalignment errors of the IMU cannot bias the time base).
-    Gauss-Newton with Gaussian priors ``0 +- prior sigma``, started from a coarse
-    search of the offset: the phase priors are what the encoder readings
+    Gauss-Newton with Gaussian priors ``0 +- prior sigma``, started at
+    ``start_offset_s`` (from :func:`coarse_offset`): the phase priors are what the encoder readings
     themselves tell of each axis's angle (a zero sigma holds that phase at zero).
     TimeBaseError if it has not converged after ``iterations`` steps.
     """
@@ -201,7 +206,7 @@ def estimate_time_base(
     prior_information = np.diag(1.0 / prior_variances)
     covariance = np.diag(prior_variances)
     state = np.zeros(5)
-    state[0] = _coarse_offset(measured, predict, rates, prior_offset_sigma_s)
+    state[0] = start_offset_s
     for _ in range(iterations):
         rate, angle_partials = predict(float(state[0]), float(state[1]), state[2:])
         basis = np.column_stack([np.ones(n), rate])

@@ -14,7 +14,14 @@ from numpy.typing import NDArray
 from service import kinematics
 from service.kinematics import Geometry
 from service.records import Vector3, WindowKind, WindowRecord
-from service.timing import ClockMap, TimeBase, TimeBaseError, estimate_time_base
+from service.timing import (
+    COARSE_SAMPLES,
+    ClockMap,
+    TimeBase,
+    TimeBaseError,
+    coarse_offset,
+    estimate_time_base,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -233,6 +240,15 @@ def reduce_window(
             partials = np.stack([(rate_at(position + d) - rate) / ANGLE_STEP_DEG for d in steps])
             return rate, partials
 
+        every = slice(None, None, max(1, n // COARSE_SAMPLES))
+        start = coarse_offset(
+            samples.angular_rate[every],
+            lambda offset: _rate_reference(
+                context, trajectory(offset, 0.0, np.zeros(3))[every], rates[every]
+            ),
+            fit.rate_deg_s,
+            clock.spread_s,
+        )
         try:
             time_base = estimate_time_base(
                 samples.angular_rate,
@@ -241,6 +257,7 @@ def reduce_window(
                 predict,
                 clock.spread_s,
                 fit.angle_sigma_deg,
+                start_offset_s=start,
             )
         except TimeBaseError as error:
             raise WindowQualityError(f"measured rates fit no time base: {error}") from None

@@ -139,6 +139,8 @@ COARSE_SPAN_SIGMAS = 4.0
 COARSE_STEP_DEG = 45.0
 """Spacing of the coarse offset search: this much turn of the fastest axis."""
 COARSE_MAX_POINTS = 201
+COARSE_GAIN = 0.5
+"""The grid's best offset replaces zero only when its misfit is below this share of zero's."""
 COARSE_SAMPLES = 400
 """About this many samples of a window are enough to place the offset's basin."""
 
@@ -169,7 +171,12 @@ def coarse_offset(
             np.column_stack([ones, rate_at_offset(float(offset))]), measured
         )
         misfits.append(float(np.sum(residual**2)))
-    return float(offsets[int(np.argmin(misfits))])
+    best = int(np.argmin(misfits))
+    # A shift the per-window K absorbs changes the misfit little: leave zero unless
+    # another basin fits clearly better (a wrong trajectory leaves many times the misfit).
+    if misfits[best] > COARSE_GAIN * misfits[half]:
+        return 0.0
+    return float(offsets[best])
 
 
 def estimate_time_base(

@@ -9,10 +9,10 @@ from sqlalchemy import and_, select
 
 from service.records import CalibrationRecord
 from service.store.base import StoreBase
+from service.store.reviews import review_rows
 from service.store.rows import calibration_from_row
 from service.store.schema import (
     active_calibrations,
-    calibration_reviews,
     calibrations,
     run_slots,
     runs,
@@ -70,19 +70,6 @@ class LotTables(StoreBase):
             .order_by(calibrations.c.serial, calibrations.c.version)
         )
         active = select(active_calibrations).where(active_calibrations.c.serial.in_(serials))
-        reviews = (
-            select(
-                calibrations.c.serial,
-                calibrations.c.version,
-                calibration_reviews.c.action,
-                calibration_reviews.c.actor,
-                calibration_reviews.c.reason,
-                calibration_reviews.c.at,
-            )
-            .join(calibrations, calibrations.c.id == calibration_reviews.c.calibration_id)
-            .where(calibrations.c.serial.in_(serials))
-            .order_by(calibration_reviews.c.id)
-        )
         slots = (
             select(run_slots.c.run_id, run_slots.c.serial, run_slots.c.status, run_slots.c.reason)
             .where(run_slots.c.lot == lot)
@@ -99,7 +86,7 @@ class LotTables(StoreBase):
                 calibrations=[calibration_from_row(row) for row in version_rows],
                 origins={row["id"]: (row["slot_lot"], row["slot_part"]) for row in version_rows},
                 active_ids={row.serial: row.calibration_id for row in conn.execute(active)},
-                reviews=[dict(row) for row in conn.execute(reviews).mappings()],
+                reviews=review_rows(conn, calibrations.c.serial.in_(serials)),
                 runs={row["id"]: dict(row) for row in conn.execute(lot_runs).mappings()},
                 slots=[dict(row) for row in conn.execute(slots).mappings()],
             )

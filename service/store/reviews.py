@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from sqlalchemy import delete, insert, select
+from sqlalchemy import ColumnElement, delete, insert, select
 from sqlalchemy.engine import Connection
 
 from service.records import CalibrationRecord
@@ -92,8 +92,17 @@ def approval(reviews: list[dict[str, Any]], version: int) -> str:
 
 
 def _reviews(conn: Connection, serial: str) -> list[dict[str, Any]]:
+    """The unit's reviews (version, action, actor, reason, at), without the serial they share."""
+    rows = review_rows(conn, calibrations.c.serial == serial)
+    return [{name: value for name, value in row.items() if name != "serial"} for row in rows]
+
+
+def review_rows(conn: Connection, condition: ColumnElement[bool]) -> list[dict[str, Any]]:
+    """Reviews of the versions ``condition`` selects: serial, version, action, actor,
+    reason, at; oldest first."""
     query = (
         select(
+            calibrations.c.serial,
             calibrations.c.version,
             calibration_reviews.c.action,
             calibration_reviews.c.actor,
@@ -101,7 +110,7 @@ def _reviews(conn: Connection, serial: str) -> list[dict[str, Any]]:
             calibration_reviews.c.at,
         )
         .join(calibrations, calibrations.c.id == calibration_reviews.c.calibration_id)
-        .where(calibrations.c.serial == serial)
+        .where(condition)
         .order_by(calibration_reviews.c.id)
     )
     return [dict(row) for row in conn.execute(query).mappings()]

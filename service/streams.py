@@ -14,6 +14,10 @@ from service.windows import WindowSamples
 
 FloatArray = NDArray[np.float64]
 
+CLOCK_CONTEXT_S = 30.0
+"""Sample-clock seconds of arrivals before a stretch that its clock map also uses: prompt
+arrivals there hold the line when the reader was behind all through the stretch."""
+
 
 @dataclass(frozen=True)
 class WindowSlice:
@@ -61,9 +65,8 @@ class SlotStream:
         latest = self.latest_sample_time
         if latest is None or self._blocks[-1].host_time_s[-1] < host_time_s:
             return None
-        recent = latest - 30.0
         try:
-            mapped = float(self.clock(recent, latest).to_sample_time(np.array([host_time_s]))[0])
+            mapped = float(self.clock(latest, latest).to_sample_time(np.array([host_time_s]))[0])
         except TimingError:
             return None
         return mapped if mapped <= latest else None
@@ -92,8 +95,9 @@ class SlotStream:
         )
 
     def clock(self, start_s: float, end_s: float) -> ClockMap:
-        """Clock map from the arrivals of the blocks around ``[start_s, end_s]``."""
-        blocks = [b for b in self._span(start_s, end_s) if len(b)]
+        """Clock map from the arrivals of the blocks around ``[start_s, end_s]`` and of
+        those kept from the ``CLOCK_CONTEXT_S`` before it."""
+        blocks = [b for b in self._span(start_s - CLOCK_CONTEXT_S, end_s) if len(b)]
         sample = np.array([b.sample_time_s[-1] for b in blocks])
         host = np.array([b.host_time_s[-1] for b in blocks])
         return fit_clock(sample, host)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import linprog
 
 FloatArray = NDArray[np.float64]
 
@@ -53,26 +54,42 @@ class ClockMap:
 
 
 def fit_clock(sample_time_s: FloatArray, host_time_s: FloatArray) -> ClockMap:
-    """Fit the sample clock to host arrival times.
+    """Fit the sample clock to host arrival times: the line under every arrival.
 
-    Every arrival is no earlier than the sample it carries, so the slope comes
-    from a least-squares line and the intercept from the lowest residual.
+    Every arrival is no earlier than the sample it carries, and a reader that
+    fell behind (a stalled host) delivers whole stretches late. So the line is
+    the lower envelope of the arrivals, not a least-squares one, which such a
+    stretch tilts: of the lines below every point, the one closest to them in
+    sum (a linear programme, as for one-way network delays, Moon et al. 1999).
+    It runs through the prompt arrivals wherever they are in the span.
     """
     sample = np.asarray(sample_time_s, dtype=float)
     host = np.asarray(host_time_s, dtype=float)
     if len(sample) < 2 or np.ptp(sample) <= 0:
         raise TimingError("need arrivals spanning some sample time to fit the clock")
-    slope, intercept = np.polyfit(sample - sample[0], host, 1)
+    sample_centre, host_centre = float(np.mean(sample)), float(np.mean(host))
+    centred = sample - sample_centre
+    # Variables: the line's host time at the mean sample time, and its slope. The sum of
+    # the gaps is smallest when the line is highest at the mean sample time.
+    solution = linprog(
+        c=[-1.0, 0.0],
+        A_ub=np.column_stack([np.ones(len(sample)), centred]),
+        b_ub=host - host_centre,
+        bounds=[(None, None), (None, None)],
+        method="highs",
+    )
+    if solution.status != 0:
+        raise TimingError(f"no line under the arrivals: {solution.message}")
+    level, slope = (float(v) for v in solution.x)
     if slope <= 0:
         raise TimingError(f"host time does not advance with sample time (slope {slope})")
-    residual = host - (intercept + slope * (sample - sample[0]))
-    latency = residual - residual.min()
+    latency = host - (host_centre + level + slope * centred)
     spread_host = 1.4826 * float(np.median(np.abs(latency - np.median(latency))))
     sample_period = float(np.median(np.diff(np.sort(sample))))
     return ClockMap(
-        slope=float(slope),
-        intercept_s=float(intercept + residual.min() - slope * sample[0]),
-        spread_s=max(spread_host / float(slope), sample_period),
+        slope=slope,
+        intercept_s=host_centre + level - slope * sample_centre,
+        spread_s=max(spread_host / slope, sample_period),
     )
 
 

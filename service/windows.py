@@ -149,24 +149,31 @@ def _fit_trajectory(track: TableTrack, clock: ClockMap) -> Trajectory:
     """The trajectory that the prompt readings of a rate window tell.
 
     The rate is the mean readback rate (precise, unlike reading times). The
-    angle at ``t_ref`` is the circular mean of every prompt reading carried to
-    ``t_ref`` at that rate, so readings of a continuous axis reported modulo
-    360 need no unwrapping. Its standard error combines the scatter of the
-    carried readings with what no scatter shows when drives are read one after
-    another: the instant a drive sampled may lie anywhere in its own exchange,
-    so half an exchange (a quarter of the spread of the axes' reading times),
-    at the axis's rate. Readings of all axes in one frame share their time:
-    what they get wrong is common to the axes, all of it the data-driven time
-    offset's, so their phases are held at zero (standard error 0).
+    angle at ``t_ref`` is the mean of every prompt reading carried to ``t_ref``
+    at that rate, each wrapped to within 180 deg of their circular mean (readings
+    of a continuous axis come modulo 360). An arithmetic mean, not the circular
+    one: a reading's time error moves every axis's carried angle by that axis's
+    rate times it, and only a linear mean keeps the axes' errors in that ratio,
+    which the common time offset then removes. (With seconds of scatter on a
+    loaded host the circular mean's bias was hundredths of a degree, per axis,
+    which is tens of sigma in a window at 200 deg/s.) Its standard error
+    combines the scatter of the carried readings with what no scatter shows
+    when drives are read one after another: the instant a drive sampled may
+    lie anywhere in its own exchange, so half an exchange (a quarter of the
+    spread of the axes' reading times), at the axis's rate. Readings of all
+    axes in one frame share their time: what they get wrong is common to the
+    axes, all of it the data-driven time offset's, so their phases are held at
+    zero (standard error 0).
     """
     prompt = track.prompt()
     time = clock.to_sample_time(prompt.host_time_s)
     t_ref = float(np.mean(time))
     rate = prompt.rate_deg_s.mean(axis=0)
-    carried = np.deg2rad(prompt.position_deg - (time - t_ref) * rate)
-    mean = np.exp(1j * carried).mean(axis=0)
-    angle = np.rad2deg(np.angle(mean))
-    scatter = np.rad2deg(np.angle(np.exp(1j * carried) / (mean / np.abs(mean))))
+    carried = prompt.position_deg - (time - t_ref) * rate
+    centre = np.rad2deg(np.angle(np.exp(1j * np.deg2rad(carried)).mean(axis=0)))
+    wrapped = (carried - centre + 180.0) % 360.0 - 180.0
+    angle = centre + wrapped.mean(axis=0)
+    scatter = wrapped - wrapped.mean(axis=0)
     count = len(time)
     half_exchange_s = 0.25 * float(np.median(np.ptp(prompt.host_time_s, axis=1))) / clock.slope
     if half_exchange_s == 0.0:

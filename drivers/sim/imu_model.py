@@ -1,10 +1,14 @@
 """IMU truth model and the simulator's own physics of the table.
 
 This is deliberately an independent implementation of the kinematics (the
-service has an analytic one; the simulator is its check): the attitude comes
-from ``scipy.spatial.transform.Rotation`` and the body rate from differencing
-attitudes, ``w_b(t) = rotvec(C_nb(t-h)^T C_nb(t+h)) / 2h`` (h = 0.1 ms); the angular
-acceleration is a central difference of ``w_b``.
+service has an analytic one; the simulator is its check): the attitude is the
+product of the gimbals' elementary rotation matrices (the tests check it
+against ``scipy.spatial.transform.Rotation``) and the body rate comes from
+differencing attitudes, ``w_b(t) = rotvec(C_nb(t-h)^T C_nb(t+h)) / 2h``
+(h = 0.1 ms); the angular acceleration is a central difference of ``w_b``.
+Plain numpy, not ``Rotation``: a bench at 200x real time makes 40,000 samples
+per second, and ``Rotation.from_euler`` alone cost more than the IMU readers
+could spare.
 
 Frames: local ENU; body = inner-gimbal frame; IMU axes = body rotated by the
 slot's mounting ``R_mount`` (IMU axes to body). SI units throughout: m/s^2,
@@ -23,7 +27,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 FloatArray = NDArray[np.float64]
 
@@ -83,9 +86,34 @@ class SimGeometry:
         gimbal: FloatArray = np.asarray(self.signs) * (encoder - np.asarray(self.zero_offset_deg))
         return gimbal
 
-    def C_nb(self, gimbal_deg: ArrayLike) -> Rotation:
-        """Body-to-local rotation(s) for true gimbal angles (deg), shape (n, 3) or (3,)."""
-        return Rotation.from_euler(self.axes.upper(), gimbal_deg, degrees=True)
+    def C_nb(self, gimbal_deg: ArrayLike) -> FloatArray:
+        """Body-to-local rotation matrices for true gimbal angles (deg): (n, 3, 3) for
+        angles (n, 3), (3, 3) for (3,)."""
+        angles = np.radians(np.asarray(gimbal_deg, dtype=float))
+        result = np.broadcast_to(np.eye(3), (*angles.shape[:-1], 3, 3))
+        for k, letter in enumerate(self.axes.lower()):
+            result = result @ _elementary(letter, angles[..., k])
+        return result
+
+
+def _elementary(letter: str, angle_rad: FloatArray) -> FloatArray:
+    """Right-handed rotation matrices (..., 3, 3) about the x, y or z axis."""
+    axis = "xyz".index(letter)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    cos, sin = np.cos(angle_rad), np.sin(angle_rad)
+    matrix = np.zeros((*np.shape(angle_rad), 3, 3))
+    matrix[..., axis, axis] = 1.0
+    matrix[..., i, i] = cos
+    matrix[..., j, j] = cos
+    matrix[..., i, j] = -sin
+    matrix[..., j, i] = sin
+    return matrix
+
+
+def _transpose_apply(C: FloatArray, vector: FloatArray) -> FloatArray:
+    """``C^T v`` for matrices (n, 3, 3) and one vector (3,): (n, 3)."""
+    result: FloatArray = np.einsum("nji,j->ni", C, vector)
+    return result
 
 
 @dataclass(frozen=True)
@@ -96,9 +124,27 @@ class TrueInputs:
     angular_rate: FloatArray
 
 
-def _mean_rate(C_from: Rotation, C_to: Rotation, dt: FloatArray) -> FloatArray:
-    """Body rate (rad/s, (n, 3)) that turns attitude ``C_from`` into ``C_to`` in ``dt`` (s)."""
-    rate: FloatArray = (C_from.inv() * C_to).as_rotvec() / dt[:, None]
+def _mean_rate(C_from: FloatArray, C_to: FloatArray, dt: FloatArray) -> FloatArray:
+    """Body rate (rad/s, (n, 3)) that turns attitude ``C_from`` into ``C_to`` in ``dt`` (s).
+
+    The rotation vector of ``C_from^T C_to`` (angle below 180 deg): its axis
+    from the skew part, its angle from ``atan2(sin, cos)``.
+    """
+    relative = np.einsum("nji,njk->nik", C_from, C_to)
+    skew = 0.5 * np.stack(
+        [
+            relative[:, 2, 1] - relative[:, 1, 2],
+            relative[:, 0, 2] - relative[:, 2, 0],
+            relative[:, 1, 0] - relative[:, 0, 1],
+        ],
+        axis=-1,
+    )
+    sine = np.linalg.norm(skew, axis=-1)
+    cosine = 0.5 * (np.trace(relative, axis1=1, axis2=2) - 1.0)
+    angle = np.arctan2(sine, cosine)
+    safe = np.where(sine > 0.0, sine, 1.0)
+    per_sine = np.where(sine > 1e-8, angle / safe, 1.0 + angle**2 / 6.0)  # angle / sin(angle)
+    rate: FloatArray = skew * (per_sine / dt)[:, None]
     return rate
 
 
@@ -130,13 +176,13 @@ def true_inputs(
     C = [attitudes[k * n : (k + 1) * n] for k in range(2 * reach + 1)]
     mid = reach
     omega = _mean_rate(C[mid - 1], C[mid + 1], stencil[mid + 1] - stencil[mid - 1])
-    force_b = C[mid].inv().apply(site.specific_force_n())
+    force_b = _transpose_apply(C[mid], site.specific_force_n())
     if reach == 2:
         omega_ahead = _mean_rate(C[2], C[4], stencil[4] - stencil[2])
         omega_behind = _mean_rate(C[0], C[2], stencil[2] - stencil[0])
         omega_dot = (omega_ahead - omega_behind) / (stencil[3] - stencil[1])[:, None]
         force_b += np.cross(omega, np.cross(omega, r)) + np.cross(omega_dot, r)
-    rate_b = C[mid].inv().apply(site.earth_rate_n()) + omega
+    rate_b = _transpose_apply(C[mid], site.earth_rate_n()) + omega
     R_mount = np.eye(3) if mounting is None else np.asarray(mounting, dtype=float)
     # Row vectors: x_imu^T = x_b^T R_mount, i.e. x_imu = R_mount^T x_b.
     return TrueInputs(specific_force=force_b @ R_mount, angular_rate=rate_b @ R_mount)

@@ -54,12 +54,15 @@ def true_rate(slot: SlotKinematics, angles_deg: np.ndarray) -> np.ndarray:
 
 
 def window(
-    seed: int, clock_error_s: float = 0.0, spread_s: float = 0.01
+    seed: int, clock_error_s: float = 0.0, spread_s: float = 0.01, late_s: float = 0.0
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(true window-mean rate, reduce_window's reference and sigma, and the readings' own).
 
     ``clock_error_s`` is how late the clock map puts every encoder reading on the
-    sample clock, ``spread_s`` the arrival spread the map claims."""
+    sample clock, ``spread_s`` the arrival spread the map claims. With ``late_s``
+    the table is read as a loaded host reads a one-frame controller: all axes at
+    one instant, only 5 times in the window, each reading stamped late by an
+    exponential time of that mean (s), the same for its three axes."""
     rng = np.random.default_rng(seed)
     slot = context()
     time = np.arange(round(DURATION_S * RATE_HZ)) / RATE_HZ
@@ -73,9 +76,13 @@ def window(
         angular_rate=measured,
         temperature_c=np.full(len(time), 25.0),
     )
-    reading_time = np.arange(0.05, DURATION_S, 0.05)
-    jitter = rng.normal(0.0, 0.001, (len(reading_time), 3))
-    reported = reading_time[:, None] + READING_ERRORS_S + jitter + clock_error_s
+    if late_s > 0.0:
+        reading_time = np.arange(1.0, DURATION_S, DURATION_S / 5)
+        errors = np.repeat(rng.exponential(late_s, (len(reading_time), 1)), 3, axis=1)
+    else:
+        reading_time = np.arange(0.05, DURATION_S, 0.05)
+        errors = READING_ERRORS_S + rng.normal(0.0, 0.001, (len(reading_time), 3))
+    reported = reading_time[:, None] + errors + clock_error_s
     track = TableTrack(
         host_time_s=reported,
         position_deg=(START_DEG + np.outer(reading_time, AXIS_RATES_DEG_S)) % 360.0,
@@ -105,6 +112,17 @@ def test_per_axis_reading_errors_are_fitted_out() -> None:
         )
         # What the readings alone would have given is hundreds of sigmas off.
         assert np.max(np.abs(result["readings_only"] - truth) / sigma) > 50.0
+
+
+def test_few_late_one_frame_readings_give_an_honest_reference() -> None:
+    """Seconds of scatter in when the readings were taken move every axis's carried angle
+    by its own rate times the same error: the window's angles must keep that ratio (a
+    circular mean of the carried readings did not, and was tens of sigma off), so that
+    the fitted common offset removes all of it."""
+    for seed in range(3):
+        truth, result = window(seed, spread_s=2.0, late_s=1.5)
+        error = (result["reference"] - truth) / result["sigma"]
+        assert np.all(np.abs(error) < 4.0), (seed, error)
 
 
 def test_a_clock_map_off_by_seconds_is_found() -> None:

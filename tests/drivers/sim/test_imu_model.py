@@ -16,6 +16,7 @@ from drivers.sim.imu_model import (
     ImuTruth,
     SimGeometry,
     Site,
+    _mean_rate,
     parameter_truth,
     true_inputs,
 )
@@ -83,7 +84,28 @@ def test_euler_convention_is_rz_ry_rx() -> None:
         expected = Rz(math.radians(o)) @ Ry(math.radians(m)) @ Rx(math.radians(i))
         scipy_matrix = Rotation.from_euler("ZYX", [o, m, i], degrees=True).as_matrix()
         np.testing.assert_allclose(scipy_matrix, expected, atol=1e-14)
-        np.testing.assert_allclose(GEOMETRY.C_nb([o, m, i]).as_matrix(), expected, atol=1e-14)
+        np.testing.assert_allclose(GEOMETRY.C_nb([o, m, i]), expected, atol=1e-14)
+
+
+@pytest.mark.parametrize("axes", ["zyx", "xyz", "zxz", "yzy"])
+def test_attitudes_and_rates_agree_with_scipy_rotation(axes: str) -> None:
+    """Arrays of attitudes for any axis order, and the rotation vector between two of them."""
+    rng = np.random.default_rng(5)
+    geometry = SimGeometry(axes=axes)
+    first = rng.uniform(-180.0, 180.0, (50, 3))
+    second = first + rng.normal(0.0, 40.0, (50, 3))  # relative turns up to well past 90 deg
+    second[:5] = first[:5]  # and none at all
+    np.testing.assert_allclose(
+        geometry.C_nb(first),
+        Rotation.from_euler(axes.upper(), first, degrees=True).as_matrix(),
+        atol=1e-14,
+    )
+    dt = rng.uniform(0.1, 2.0, 50)
+    start = Rotation.from_euler(axes.upper(), first, degrees=True)
+    end = Rotation.from_euler(axes.upper(), second, degrees=True)
+    expected = (start.inv() * end).as_rotvec() / dt[:, None]
+    rate = _mean_rate(geometry.C_nb(first), geometry.C_nb(second), dt)
+    np.testing.assert_allclose(rate, expected, atol=1e-12)
 
 
 def test_at_rest_at_zero_the_inputs_are_earth_rate_and_gravity() -> None:

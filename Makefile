@@ -38,6 +38,7 @@ bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_can_imu.py
 	$(BIN)/python bench/bench_api.py
 	$(BIN)/python bench/bench_report.py
+	$(BIN)/python bench/bench_sim_bench.py
 
 clean:
 	rm -rf $(VENV)

@@ -23,6 +23,9 @@ CONTINUOUS = AxisLimits(rate_max_deg_s=300.0, accel_max_deg_s2=200.0)
 BOUNDED = AxisLimits(300.0, 200.0, position_min_deg=-100.0, position_max_deg=100.0)
 NODES = (1, 2, 3)
 CPD = (10000.0, 2000.0, 36000.0)
+HEARTBEAT_MS = 50
+"""The drives' heartbeat period: one is lost after 3 (150 ms), which a loaded host's
+scheduling must not reach (20 ms, lost after 60 ms, did in a full suite)."""
 _channels = itertools.count()
 
 Body = Callable[[SimBench, CanopenDrives, Cia402Turntable, can.BusABC], Awaitable[None]]
@@ -41,7 +44,9 @@ def play(body: Body) -> None:
         drives = CanopenDrives(bench, f"virtual://{channel}", NODES, CPD)
         await drives.start()
         recorder = can.Bus(interface="virtual", channel=channel)
-        table = Cia402Turntable(f"virtual://{channel}", NODES, CPD, timeout_s=0.5, heartbeat_ms=20)
+        table = Cia402Turntable(
+            f"virtual://{channel}", NODES, CPD, timeout_s=0.5, heartbeat_ms=HEARTBEAT_MS
+        )
         try:
             await table.connect()
             await body(bench, drives, table, recorder)
@@ -157,11 +162,11 @@ def test_silenced_node_is_a_lost_heartbeat() -> None:
     ) -> None:
         await table.close_interlock()
         drives.silence(2, True)
-        await asyncio.sleep(0.1)
+        await asyncio.sleep(5 * HEARTBEAT_MS / 1000)  # lost after 3 periods
         with pytest.raises(DriveFault, match="inner axis drive fault: heartbeat lost from node 3"):
             await table.read_axes()
         drives.silence(2, False)
-        await asyncio.sleep(0.05)
+        await asyncio.sleep(2 * HEARTBEAT_MS / 1000)
         await table.read_axes()
 
     play(body)

@@ -54,10 +54,19 @@ def test_nominal_rate_shortcut_is_wrong(store: Store) -> None:
     sigma = np.diag(kinematic.K_sigma)
     assert np.all(np.abs(np.diag(kinematic.K) - truth) / sigma < 4.0)
     assert np.max(np.abs(np.diag(shortcut.K) - truth) / sigma) > 50.0
-    # Alone this run's kinematic gyro residual is about 1.5e-5 rad/s (ratio ~5000); in 2 of 5
-    # full suites on the development machine it was 4.5e-3 rad/s (ratio ~15.5), not yet
-    # explained: the bound claims an order of magnitude, not the healthy ratio.
-    assert shortcut.residual_rms > 10 * kinematic.residual_rms
+    # The kinematic residual is at the windows' own noise; the shortcut's is the gap between
+    # nominal and body rates, thousands of times more (4,200 to 4,700 on the development
+    # machine, with two CPU hogs too).
+    window_sigma = np.sqrt(
+        np.mean(
+            [
+                np.square(w.angular_rate_standard_error) + np.square(w.reference_rate_sigma)
+                for w in windows
+            ]
+        )
+    )
+    assert kinematic.residual_rms < 3.0 * window_sigma
+    assert shortcut.residual_rms > 100 * kinematic.residual_rms
 
 
 def test_resolving_makes_version_2_and_keeps_version_1(store: Store) -> None:

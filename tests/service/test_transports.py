@@ -69,10 +69,7 @@ def test_every_transport_recovers_the_truth(
     xsens = {name: value for name, value in errors.items() if name.startswith("1:")}
     can_imu = {name: value for name, value in errors.items() if name.startswith("2:")}
     assert abs(worst(xsens)[1]) < 4.0, (transport, worst(xsens))
-    if abs(worst(can_imu)[1]) >= 4.0:
-        # Known, open bug: in full suites the CAN IMU slot's gyro K came out 8.9 and 14.8
-        # sigma off (2 of 7 runs, both transports' Xsens slot honest); it passes alone.
-        pytest.xfail(f"known CAN IMU time-base bug under load: {transport} {worst(can_imu)}")
+    assert abs(worst(can_imu)[1]) < 4.0, (transport, worst(can_imu))
     payload = json.loads(result.read_text())
     results[transport] = {
         f"{unit['slot']}:{name}": value

@@ -59,9 +59,15 @@ def default_db() -> Path:
 
 
 @contextmanager
-def opened_store(db: str | None) -> Iterator[tuple[Store, Path | None]]:
-    """The store and the folder for raw-sample files (None for a database URL)."""
+def opened_store(db: str | None, existing: bool = False) -> Iterator[tuple[Store, Path | None]]:
+    """The store and the folder for raw-sample files (None for a database URL).
+
+    With ``existing``, for commands that only read or amend what is there, a
+    database file that does not exist is an error, not a new empty database.
+    """
     target = db or str(default_db())
+    if existing and "://" not in target and not Path(target).exists():
+        fail(f"no database at {target} (give --db, or run a calibration first)")
     store = Store.open(target)
     raw_dir = None if "://" in target else Path(target).resolve().parent / "raw"
     try:
@@ -313,7 +319,7 @@ def solve(run_id: int, db: DbOption = None) -> None:
     """Solve a stored run again: a new calibration version for each of its units."""
 
     def body() -> None:
-        with opened_store(db) as (store, _):
+        with opened_store(db, existing=True) as (store, _):
             for slot, record in solve_run(store, run_id).items():
                 console.print(f"slot {slot}: unit {record.serial} calibration v{record.version}")
 
@@ -327,7 +333,7 @@ def units(
     """List units with their active calibration version."""
 
     def body() -> None:
-        with opened_store(db) as (store, _):
+        with opened_store(db, existing=True) as (store, _):
             table = Table("serial", "part", "lot", "active version")
             for unit in store.units(lot):
                 history = store.history(unit["serial"])
@@ -346,7 +352,7 @@ def show(serial: str, db: DbOption = None) -> None:
     """A unit's calibration history (versions, runs, the active one)."""
 
     def body() -> None:
-        with opened_store(db) as (store, _):
+        with opened_store(db, existing=True) as (store, _):
             history = store.history(serial)
             if not history:
                 raise StoreError(f"unit {serial} has no calibration")
@@ -429,7 +435,7 @@ def report(
     from service.reports.render import lot_report
 
     def body() -> None:
-        with opened_store(db) as (store, _):
+        with opened_store(db, existing=True) as (store, _):
             try:
                 document = lot_report(store, lot, report_format, include_superseded)
             except LotReportError as error:
@@ -469,7 +475,7 @@ def keys_list(db: DbOption = None) -> None:
     """List the API keys (never the keys themselves)."""
 
     def body() -> None:
-        with opened_store(db) as (store, _):
+        with opened_store(db, existing=True) as (store, _):
             table = Table("id", "name", "role", "prefix", "created", "revoked")
             for key in store.api_keys():
                 cells = (key["id"], key["name"], key["role"], key["prefix"], key["created_at"])
@@ -484,7 +490,7 @@ def keys_revoke(key_id: int, db: DbOption = None) -> None:
     """Revoke an API key: the service refuses it from the next request on."""
 
     def body() -> None:
-        with opened_store(db) as (store, _):
+        with opened_store(db, existing=True) as (store, _):
             store.revoke_api_key(key_id)
         console.print(f"key {key_id} revoked")
 

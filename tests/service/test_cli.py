@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from service.cli import app
@@ -97,13 +98,35 @@ def test_an_unknown_part_is_refused_before_anything_moves(tmp_path: Path) -> Non
         assert store.runs() == []
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["show", "FFFFFFFF"],
+        ["units"],
+        ["solve", "1"],
+        ["report", "--lot", "L-1"],
+        ["keys", "list"],
+        ["keys", "revoke", "1"],
+    ],
+)
+def test_reading_a_missing_database_is_an_error_that_creates_nothing(
+    tmp_path: Path, command: list[str]
+) -> None:
+    db = tmp_path / "db.sqlite"
+    result = runner.invoke(app, [*command, "--db", str(db)])
+    assert result.exit_code == 2, result.output
+    assert f"no database at {db}" in " ".join(result.output.split())
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_unknown_serial_and_unwritable_store(tmp_path: Path) -> None:
-    db = str(tmp_path / "db.sqlite")
-    result = runner.invoke(app, ["show", "FFFFFFFF", "--db", db])
+    db = tmp_path / "db.sqlite"
+    Store.open(db).close()
+    result = runner.invoke(app, ["show", "FFFFFFFF", "--db", str(db)])
     assert result.exit_code == 2 and "unknown unit serial FFFFFFFF" in result.output
     blocker = tmp_path / "afile"
     blocker.write_text("")
-    result = runner.invoke(app, ["units", "--db", str(blocker / "db.sqlite")])
+    result = runner.invoke(app, ["keys", "create", "--role", "admin", "--db", str(blocker / "db")])
     assert result.exit_code == 2 and "cannot open store" in result.output
 
 

@@ -15,7 +15,10 @@ from service.reports import MEDIA_TYPES, ReportFormat, report_filename
 
 router = APIRouter(prefix=API_PREFIX, tags=["lots"])
 
-Lot = Annotated[str, Path(min_length=1, max_length=64, description="Lot name.")]
+Lot = Annotated[
+    str, Path(min_length=1, max_length=64, description="Lot name; may hold '/' (sent as %2F).")
+]
+"""A path parameter: a run may name its lot with a slash, which plain ``{lot}`` never matches."""
 LOT_UNIT_FIELDS = tuple(LotUnit.model_fields)
 
 
@@ -45,7 +48,7 @@ def list_lots(engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
 
 
 @router.get(
-    "/lots/{lot}/units",
+    "/lots/{lot:path}/units",
     response_model=list[LotUnit],
     responses=problem_responses(401, 403, 404, 422),
 )
@@ -58,7 +61,7 @@ def lot_units(lot: Lot, engine: EngineDep, _: StationKey) -> list[dict[str, Any]
 
 
 @router.get(
-    "/lots/{lot}/report",
+    "/lots/{lot:path}/report",
     response_class=Response,
     responses={
         200: {

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 
 from service.reports import MEDIA_TYPES, ReportFormat, report_filename
+from service.simulated_lot import add_simulated_lot
 from tests.service.api.conftest import LiveService
 from tests.service.api.test_auth import assert_problem
 
@@ -104,3 +105,20 @@ def test_a_lot_without_calibrations_is_a_404_and_one_mixing_parts_a_409(
     assert "no calibration" in str(assert_problem(empty, 404)["detail"])
     detail = str(assert_problem(mixed, 409)["detail"])
     assert "OTHER-IMU" in detail and "SIM-IMU" in detail
+
+
+def test_a_lot_named_with_a_slash_is_reachable(live: LiveService) -> None:
+    """A run body may name lot "2026/W50"; its routes take it as %2F."""
+    add_simulated_lot(live.store, "2026/W50", 3, seed=3)
+    with live.client("station") as client:
+        units = client.get("/api/v1/lots/2026%2FW50/units")
+        report = client.get("/api/v1/lots/2026%2FW50/report", params={"format": "csv"})
+        missing = client.get("/api/v1/lots/2026%2FW51/report")
+    assert units.status_code == 200, units.text
+    assert sorted(unit["serial"] for unit in units.json()) == sorted(
+        unit["serial"] for unit in live.store.units() if unit["lot"] == "2026/W50"
+    )
+    assert len(units.json()) == 3
+    assert report.status_code == 200, report.text
+    assert len(list(csv.DictReader(io.StringIO(report.text)))) == 3
+    assert "2026/W51" in str(assert_problem(missing, 404)["detail"])

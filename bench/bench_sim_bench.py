@@ -112,7 +112,10 @@ def main() -> None:
     args = parser.parse_args()
     for block in (11, 100, 200):
         cost = physics_cost_us(block, args.repeats)
-        print(f"IMU physics, blocks of {block:3d} samples: {cost:6.1f} us per sample (median)")
+        print(
+            f"IMU physics, blocks of {block:3d} samples: {cost:6.1f} us per sample, "
+            f"{cost * block / 1000:5.2f} ms per block (median)"
+        )
     lateness, sizes = arrival_latencies(args.seed)
     p50, p90, p99, worst = 1e3 * np.percentile(lateness, [50, 90, 99, 100])
     capped = float(np.mean(sizes >= MAX_BLOCK_S * RATE_HZ))

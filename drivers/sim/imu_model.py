@@ -7,8 +7,9 @@ against ``scipy.spatial.transform.Rotation``) and the body rate comes from
 differencing attitudes, ``w_b(t) = rotvec(C_nb(t-h)^T C_nb(t+h)) / 2h``
 (h = 0.1 ms); the angular acceleration is a central difference of ``w_b``.
 Plain numpy, not ``Rotation``: a bench at 200x real time makes 40,000 samples
-per second, and ``Rotation.from_euler`` alone cost more than the IMU readers
-could spare.
+per second in blocks of about a dozen, and with ``Rotation`` such a block cost
+a third more (``bench/bench_sim_bench.py``); the in-process bench's IMU
+readers then fell tens of milliseconds behind it.
 
 Frames: local ENU; body = inner-gimbal frame; IMU axes = body rotated by the
 slot's mounting ``R_mount`` (IMU axes to body). SI units throughout: m/s^2,

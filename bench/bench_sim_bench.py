@@ -5,8 +5,11 @@ differencing stencil, noise, bias walk), median over repeats, for blocks of
 the sizes a reader takes. And, for one calibration (accel-24 + gyro-quick, two
 slots) at the tests' speed of 200x real time, how late the IMU blocks reached
 the sequencer: percentiles of each block's arrival after its last sample was
-due (host ms; at 200x, 1 ms is 0.2 s of sample clock) and the share of blocks
-cut at the simulator's 2 s cap, which is what a reader that fell behind gets.
+due (host ms; at 200x, 1 ms is 0.2 s of sample clock; measured from the lower
+envelope of the arrivals, so the IMU clock's drift is out) and the share of
+blocks cut at the simulator's 2 s cap, which is what a reader that fell behind
+gets. The figures of the simulator before its attitudes were plain numpy came
+from this script run on the ``drivers/sim/imu_model.py`` of that time.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from service.runner import SlotRequest, execute_run
 from service.simulated import build_bench
 from service.station import default_sim_station
 from service.store import Store
+from service.timing import fit_clock
 
 SPEED = 200.0
 RATE_HZ = 100.0
@@ -99,8 +103,8 @@ def arrival_latencies(seed: int) -> tuple[np.ndarray, np.ndarray]:
         store.close()
     lateness, sizes = [], []
     for rows in (np.array(entries) for entries in arrivals.values()):
-        late = rows[:, 1] - rows[:, 0] / SPEED  # the sample clock runs at sim time (ppm aside)
-        lateness.append(late - late.min())
+        clock = fit_clock(rows[:, 0], rows[:, 1])  # the envelope: the IMU clock's ppm out
+        lateness.append(rows[:, 1] - (clock.intercept_s + clock.slope * rows[:, 0]))
         sizes.append(rows[:, 2])
     return np.concatenate(lateness), np.concatenate(sizes)
 

@@ -9,12 +9,13 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from sqlalchemy.engine import make_url
 
 from service import sequencer
 from service.access import Role, issue_key
@@ -66,7 +67,7 @@ def opened_store(db: str | None, existing: bool = False) -> Iterator[tuple[Store
     database file that does not exist is an error, not a new empty database.
     """
     target = db or str(default_db())
-    if existing and "://" not in target and not Path(target).exists():
+    if existing and not _database_file(target).exists():
         fail(f"no database at {target} (give --db, or run a calibration first)")
     store = Store.open(target)
     raw_dir = None if "://" in target else Path(target).resolve().parent / "raw"
@@ -76,7 +77,16 @@ def opened_store(db: str | None, existing: bool = False) -> Iterator[tuple[Store
         store.close()
 
 
-def fail(message: str) -> None:
+def _database_file(target: str) -> Path:
+    """The SQLite file a path or a ``sqlite:///`` URL names (a server URL: the current
+    folder, which exists, since only files can be missing)."""
+    if "://" not in target:
+        return Path(target)
+    url = make_url(target)
+    return Path(url.database) if url.get_backend_name() == "sqlite" and url.database else Path()
+
+
+def fail(message: str) -> NoReturn:
     errors.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
     raise typer.Exit(2)
 

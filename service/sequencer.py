@@ -35,7 +35,7 @@ from service.windows import (
     TableTrack,
     WindowHeader,
     WindowQualityError,
-    reduce_window,
+    reduce_on_arrivals,
 )
 
 
@@ -250,7 +250,7 @@ class Sequencer:
         stream = self.streams[setup.slot]
         start, end = target
         sliced = stream.window(start, end)
-        clock = stream.clock(start, end)
+        arrivals = stream.arrivals(start, end)
         kind: WindowKind = "static" if isinstance(step, StaticStep) else "rate"
         header = WindowHeader(
             run_id=self.run_id,
@@ -263,7 +263,7 @@ class Sequencer:
         )
         # In a worker thread: the IMU streams and the table keep being read meanwhile.
         record = await asyncio.to_thread(
-            reduce_window, header, kind, sliced.samples, track, clock, setup.kinematics
+            reduce_on_arrivals, header, kind, sliced.samples, track, arrivals, setup.kinematics
         )
         stream.release_before(start)
         return record

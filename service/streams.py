@@ -14,9 +14,10 @@ from service.windows import WindowSamples
 
 FloatArray = NDArray[np.float64]
 
-CLOCK_CONTEXT_S = 30.0
-"""Sample-clock seconds of arrivals before a stretch that its clock map also uses: prompt
-arrivals there hold the line when the reader was behind all through the stretch."""
+CLOCK_CONTEXT_S = 120.0
+"""Sample-clock seconds of arrivals before a stretch that its clock map also uses: more
+than the longest window (60 s and its spin-up), so that the middle of the span lies in
+this earlier time and a reader still behind at the window's end cannot tilt the line."""
 
 
 @dataclass(frozen=True)
@@ -94,19 +95,26 @@ class SlotStream:
             lost_samples=sum(b.lost_samples for b in inside),
         )
 
-    def clock(self, start_s: float, end_s: float) -> ClockMap:
-        """Clock map from the arrivals of the blocks around ``[start_s, end_s]`` and of
-        those kept from the ``CLOCK_CONTEXT_S`` before it."""
+    def arrivals(self, start_s: float, end_s: float) -> tuple[FloatArray, FloatArray]:
+        """(last sample time, host arrival time) of each block around ``[start_s, end_s]``
+        and of those kept from the ``CLOCK_CONTEXT_S`` before it: what a clock map of
+        that stretch is fitted to."""
         blocks = [b for b in self._span(start_s - CLOCK_CONTEXT_S, end_s) if len(b)]
         sample = np.array([b.sample_time_s[-1] for b in blocks])
         host = np.array([b.host_time_s[-1] for b in blocks])
-        return fit_clock(sample, host)
+        return sample, host
+
+    def clock(self, start_s: float, end_s: float) -> ClockMap:
+        """Clock map of the stretch ``[start_s, end_s]`` (see ``arrivals``)."""
+        return fit_clock(*self.arrivals(start_s, end_s))
 
     def release_before(self, sample_time_s: float) -> None:
-        """Drop blocks wholly before ``sample_time_s`` unless every block is kept."""
+        """Drop blocks wholly before ``sample_time_s`` less ``CLOCK_CONTEXT_S`` (a later
+        clock map still needs those) unless every block is kept."""
         if self._keep_all:
             return
-        keep = max(bisect.bisect_right(self._first_times, sample_time_s) - 2, 0)
+        cut = sample_time_s - CLOCK_CONTEXT_S
+        keep = max(bisect.bisect_right(self._first_times, cut) - 2, 0)
         del self._blocks[:keep]
         del self._first_times[:keep]
 

@@ -53,27 +53,67 @@ class ClockMap:
         return result
 
 
+CLOCK_BINS = 400
+"""Largest number of arrivals the clock map's linear programme is given (one per bin)."""
+
+
 def fit_clock(sample_time_s: FloatArray, host_time_s: FloatArray) -> ClockMap:
     """Fit the sample clock to host arrival times: the line under every arrival.
 
     Every arrival is no earlier than the sample it carries, and a reader that
     fell behind (a stalled host) delivers whole stretches late. So the line is
     the lower envelope of the arrivals, not a least-squares one, which such a
-    stretch tilts: of the lines below every point, the one closest to them in
-    sum (a linear programme, as for one-way network delays, Moon et al. 1999).
-    It runs through the prompt arrivals wherever they are in the span.
+    stretch tilts: of the lines below every arrival, the one closest to them
+    in sum (a linear programme, as for one-way network delays, Moon et al.
+    1999), which is the envelope's edge over the middle of the span. It runs
+    through prompt arrivals on either side of a stall. A reader that fell
+    behind before the middle and was still behind at the end tilts it too:
+    callers reach back far enough that the middle lies in prompt time
+    (``service.streams.CLOCK_CONTEXT_S``).
+
+    The programme sees one arrival per bin of sample time (``CLOCK_BINS``):
+    the lowest under the line of a first pass, so that the bins cost nothing
+    but the first pass's slope error across one bin.
     """
     sample = np.asarray(sample_time_s, dtype=float)
     host = np.asarray(host_time_s, dtype=float)
     if len(sample) < 2 or np.ptp(sample) <= 0:
         raise TimingError("need arrivals spanning some sample time to fit the clock")
+    first, last = int(np.argmin(sample)), int(np.argmax(sample))
+    slope = (host[last] - host[first]) / (sample[last] - sample[first])
+    for _ in range(2):  # the line through the span's ends, then the first envelope's
+        intercept, slope = _envelope(*_lowest_per_bin(sample, host, slope))
+    if slope <= 0:
+        raise TimingError(f"host time does not advance with sample time (slope {slope})")
+    latency = host - (intercept + slope * sample)
+    spread_host = 1.4826 * float(np.median(np.abs(latency - np.median(latency))))
+    sample_period = float(np.median(np.diff(np.sort(sample))))
+    return ClockMap(
+        slope=slope, intercept_s=intercept, spread_s=max(spread_host / slope, sample_period)
+    )
+
+
+def _lowest_per_bin(
+    sample: FloatArray, host: FloatArray, slope: float
+) -> tuple[FloatArray, FloatArray]:
+    """Per bin of sample time, the arrival lowest under a line of ``slope``."""
+    if len(sample) <= CLOCK_BINS:
+        return sample, host
+    span = float(np.ptp(sample))
+    bins = np.minimum(((sample - sample.min()) / span * CLOCK_BINS).astype(int), CLOCK_BINS - 1)
+    order = np.lexsort((host - slope * sample, bins))  # by bin, lowest first within a bin
+    lowest = order[np.r_[True, np.diff(bins[order]) != 0]]
+    return sample[lowest], host[lowest]
+
+
+def _envelope(sample: FloatArray, host: FloatArray) -> tuple[float, float]:
+    """(intercept, slope) of the line under every point that is highest at their mean."""
     sample_centre, host_centre = float(np.mean(sample)), float(np.mean(host))
-    centred = sample - sample_centre
-    # Variables: the line's host time at the mean sample time, and its slope. The sum of
-    # the gaps is smallest when the line is highest at the mean sample time.
+    # Variables: the line's height at the mean sample time (from the mean host time), and
+    # its slope; the sum of the gaps is smallest when that height is greatest.
     solution = linprog(
         c=[-1.0, 0.0],
-        A_ub=np.column_stack([np.ones(len(sample)), centred]),
+        A_ub=np.column_stack([np.ones(len(sample)), sample - sample_centre]),
         b_ub=host - host_centre,
         bounds=[(None, None), (None, None)],
         method="highs",
@@ -81,16 +121,7 @@ def fit_clock(sample_time_s: FloatArray, host_time_s: FloatArray) -> ClockMap:
     if solution.status != 0:
         raise TimingError(f"no line under the arrivals: {solution.message}")
     level, slope = (float(v) for v in solution.x)
-    if slope <= 0:
-        raise TimingError(f"host time does not advance with sample time (slope {slope})")
-    latency = host - (host_centre + level + slope * centred)
-    spread_host = 1.4826 * float(np.median(np.abs(latency - np.median(latency))))
-    sample_period = float(np.median(np.diff(np.sort(sample))))
-    return ClockMap(
-        slope=slope,
-        intercept_s=host_centre + level - slope * sample_centre,
-        spread_s=max(spread_host / slope, sample_period),
-    )
+    return host_centre + level - slope * sample_centre, slope
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,10 @@ from service.timing import (
     ClockMap,
     TimeBase,
     TimeBaseError,
+    TimingError,
     coarse_offset,
     estimate_time_base,
+    fit_clock,
 )
 
 FloatArray = NDArray[np.float64]
@@ -156,7 +158,11 @@ def _fit_trajectory(track: TableTrack, clock: ClockMap) -> Trajectory:
     rate times it, and only a linear mean keeps the axes' errors in that ratio,
     which the common time offset then removes. (With seconds of scatter on a
     loaded host the circular mean's bias was hundredths of a degree, per axis,
-    which is tens of sigma in a window at 200 deg/s.) Its standard error
+    which is tens of sigma in a window at 200 deg/s.) This holds while an
+    axis's carried readings spread well inside +-180 deg (its rate times the
+    readings' time scatter); beyond that the wrap adds whole turns. The
+    shipped plans put the fast axis on the outer gimbal, whose angle enters
+    the reference only through the Earth rate. Its standard error
     combines the scatter of the carried readings with what no scatter shows
     when drives are read one after another: the instant a drive sampled may
     lie anywhere in its own exchange, so half an exchange (a quarter of the
@@ -311,3 +317,24 @@ def reduce_window(
         rejected_frames=header.rejected_frames,
         lost_samples=header.lost_samples,
     )
+
+
+def reduce_on_arrivals(
+    header: WindowHeader,
+    kind: WindowKind,
+    samples: WindowSamples,
+    track: TableTrack,
+    arrivals: tuple[FloatArray, FloatArray],
+    context: SlotKinematics,
+) -> WindowRecord:
+    """Fit the window's clock map to its IMU arrivals, then reduce it (the sequencer
+    runs this in a worker thread: the fit takes milliseconds).
+
+    Arrivals that fit no clock make the window unusable, like a time base that
+    does not converge: it is taken again.
+    """
+    try:
+        clock = fit_clock(*arrivals)
+    except TimingError as error:
+        raise WindowQualityError(f"IMU arrivals fit no clock: {error}") from None
+    return reduce_window(header, kind, samples, track, clock, context)

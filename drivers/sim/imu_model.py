@@ -7,9 +7,9 @@ against ``scipy.spatial.transform.Rotation``) and the body rate comes from
 differencing attitudes, ``w_b(t) = rotvec(C_nb(t-h)^T C_nb(t+h)) / 2h``
 (h = 0.1 ms); the angular acceleration is a central difference of ``w_b``.
 Plain numpy, not ``Rotation``: a bench at 200x real time makes 40,000 samples
-per second in blocks of about a dozen, and with ``Rotation`` such a block cost
-a third more (``bench/bench_sim_bench.py``); the in-process bench's IMU
-readers then fell tens of milliseconds behind it.
+per second, and with ``Rotation`` a block of 100 or 200 samples cost a third
+to a half more (``bench/bench_sim_bench.py``); on a loaded host the
+in-process bench's IMU readers fell further behind.
 
 Frames: local ENU; body = inner-gimbal frame; IMU axes = body rotated by the
 slot's mounting ``R_mount`` (IMU axes to body). SI units throughout: m/s^2,
@@ -143,8 +143,10 @@ def _mean_rate(C_from: FloatArray, C_to: FloatArray, dt: FloatArray) -> FloatArr
     sine = np.linalg.norm(skew, axis=-1)
     cosine = 0.5 * (np.trace(relative, axis1=1, axis2=2) - 1.0)
     angle = np.arctan2(sine, cosine)
+    if np.any(angle > math.pi - 1e-3):  # the axis from the skew part is lost near 180 deg
+        raise ValueError("attitudes close to 180 deg apart: difference over a shorter step")
     safe = np.where(sine > 0.0, sine, 1.0)
-    per_sine = np.where(sine > 1e-8, angle / safe, 1.0 + angle**2 / 6.0)  # angle / sin(angle)
+    per_sine = np.where(angle > 1e-4, angle / safe, 1.0 + angle**2 / 6.0)  # angle / sin(angle)
     rate: FloatArray = skew * (per_sine / dt)[:, None]
     return rate
 

@@ -113,10 +113,11 @@ def test_reading_a_missing_database_is_an_error_that_creates_nothing(
     tmp_path: Path, command: list[str]
 ) -> None:
     db = tmp_path / "db.sqlite"
-    result = runner.invoke(app, [*command, "--db", str(db)])
-    assert result.exit_code == 2, result.output
-    assert f"no database at {db}" in " ".join(result.output.split())
-    assert list(tmp_path.iterdir()) == []
+    for target in (str(db), f"sqlite:///{db}"):
+        result = runner.invoke(app, [*command, "--db", target])
+        assert result.exit_code == 2, result.output
+        assert f"no database at {target}" in " ".join(result.output.split())
+        assert list(tmp_path.iterdir()) == []
 
 
 def test_unknown_serial_and_unwritable_store(tmp_path: Path) -> None:

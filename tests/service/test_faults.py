@@ -60,11 +60,12 @@ def test_abort_stops_the_table_and_keeps_committed_windows(store: Store) -> None
     assert store.history(SERIAL) == []
 
 
-def test_interlock_fault_in_a_window_fails_the_run_with_its_reason(store: Store) -> None:
+def test_interlock_fault_while_recording_fails_the_run_with_its_reason(store: Store) -> None:
     def react(bench: SimBench, progress: Progress, abort: asyncio.Event) -> None:
-        # At the first recording event of step 2, whatever its fraction: on a loaded host a
-        # 30 s window at 200x can pass between two polls, so "fraction > 0.3" may never be
-        # seen; every recording event comes before the window's closing interlock check.
+        # At the first recording event of step 2, whatever its fraction (often still in the
+        # settle before the window): on a loaded host a 30 s window at 200x can pass between
+        # two polls, so "fraction > 0.3" may never be seen, and every recording event comes
+        # before the recording's closing interlock check.
         if progress.step == 2 and progress.phase == "recording":
             bench.open_interlock_fault()
 

@@ -19,7 +19,7 @@ from tests.service.api.conftest import LiveService
 
 HEALTH = "/api/v1/health"
 ROUTES = sorted(
-    (method, route.path)
+    (method, route.path_format)  # as published: "{lot}", not the "{lot:path}" it matches with
     for router in ROUTERS
     for route in router.routes
     if isinstance(route, APIRoute)

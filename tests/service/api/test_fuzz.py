@@ -33,12 +33,12 @@ from tests.service.api.conftest import LiveService, running_service
 
 NEVER_ENDING = "GET /api/v1/events"
 FUZZED = sorted(
-    f"{method} {route.path}"
+    f"{method} {route.path_format}"
     for router in ROUTERS
     for route in router.routes
     if isinstance(route, APIRoute)
     for method in route.methods
-    if f"{method} {route.path}" != NEVER_ENDING
+    if f"{method} {route.path_format}" != NEVER_ENDING
 )
 CHECKS = [
     not_a_server_error,

@@ -3,7 +3,7 @@ VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench clean debian-packages
+.PHONY: demo test typecheck bench clean debian-packages
 
 $(BIN)/turncal: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,10 +26,16 @@ debian-packages:
 	  || { $$sudo apt-get update -q && $$sudo apt-get install -y -q $$missing; }; \
 	fi
 
-test: $(BIN)/turncal debian-packages
+# mypy cannot follow the editable install's import hook, so it reads the sources through
+# build/typecheck/turncal: links named as the installed packages are.
+typecheck: $(BIN)/turncal
+	@mkdir -p build/typecheck/turncal
+	@for folder in service drivers; do ln -sfn ../../../$$folder build/typecheck/turncal/$$folder; done
+	$(BIN)/mypy
+
+test: $(BIN)/turncal debian-packages typecheck
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/mypy
 	$(BIN)/pytest
 
 bench: $(BIN)/turncal

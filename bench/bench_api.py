@@ -29,7 +29,7 @@ SERIALS = ("0000A001", "0000A002")
 def start_service(folder: Path, speed: float) -> tuple[subprocess.Popen[str], str, str]:
     """``turncal serve`` on a free port; the process, its base URL and a station key."""
     db = folder / "bench.sqlite"
-    command = [sys.executable, "-m", "service.cli"]
+    command = [sys.executable, "-m", "turncal.service.cli"]
     created = subprocess.run(
         [*command, "keys", "create", "--role", "station", "--name", "bench", "--db", str(db)],
         capture_output=True,

@@ -15,11 +15,11 @@ import time
 
 import numpy as np
 
-from drivers.imu.base import SampleBlock
-from drivers.imu.can_imu import FrameAssembler, load_imu_dbc
-from drivers.sim.bench import SimBench
-from drivers.sim.can_imu_server import CanImuSimulator
-from drivers.sim.imu_model import ImuTruth, Site
+from turncal.drivers.imu.base import SampleBlock
+from turncal.drivers.imu.can_imu import FrameAssembler, load_imu_dbc
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.can_imu_server import CanImuSimulator
+from turncal.drivers.sim.imu_model import ImuTruth, Site
 
 NODE = 0
 

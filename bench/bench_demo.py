@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from service.demo import DEMO_PROFILES, run_demo
-from service.store import Store
+from turncal.service.sim.demo import DEMO_PROFILES, run_demo
+from turncal.service.store import Store
 
 
 async def one_run(speed: float, profiles: tuple[str, ...]) -> dict[str, float]:

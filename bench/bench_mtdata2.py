@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from drivers.imu.mtdata2 import COUNTER_MODULUS, TIME_MODULUS, FrameParser, encode_mtdata2
+from turncal.drivers.imu.mtdata2 import COUNTER_MODULUS, TIME_MODULUS, FrameParser, encode_mtdata2
 
 
 def build_stream(frames: int, seed: int = 1) -> bytes:

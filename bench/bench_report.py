@@ -22,10 +22,10 @@ from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
-from service.reports.lot import build_lot_report
-from service.reports.render import RENDERERS, lot_report
-from service.simulated_lot import add_simulated_lot
-from service.store import Store
+from turncal.service.reports.lot import build_lot_report
+from turncal.service.reports.render import RENDERERS, lot_report
+from turncal.service.sim.lot import add_simulated_lot
+from turncal.service.store import Store
 
 LOT = "BENCH-LOT"
 
@@ -76,7 +76,7 @@ def main() -> None:
         store.close()
         for name in ("html", "pdf", "csv"):
             out = Path(folder) / f"report.{name}"
-            command = [sys.executable, "-m", "service.cli", "report", "--lot", LOT]
+            command = [sys.executable, "-m", "turncal.service.cli", "report", "--lot", LOT]
             command += [
                 "--format",
                 name,

@@ -23,15 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.imu import Imu, ImuInfo, SampleBlock
-from drivers.sim.bench import MAX_BLOCK_S, SimBench
-from drivers.sim.imu_model import ImuSimulator, ImuTruth, Site
-from service.profiles import load_profile
-from service.runner import SlotRequest, execute_run
-from service.simulated import build_bench
-from service.station import default_sim_station
-from service.store import Store
-from service.timing import fit_clock
+from turncal.drivers.imu import Imu, ImuInfo, SampleBlock
+from turncal.drivers.sim.bench import MAX_BLOCK_S, SimBench
+from turncal.drivers.sim.imu_model import ImuSimulator, ImuTruth, Site
+from turncal.service.calibration.timing import fit_clock
+from turncal.service.plans.profiles import load_profile
+from turncal.service.plans.station_file import default_sim_station
+from turncal.service.station.runner import SlotRequest, execute_run
+from turncal.service.station.simulated_bench import build_bench
+from turncal.service.store import Store
 
 SPEED = 200.0
 RATE_HZ = 100.0

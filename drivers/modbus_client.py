@@ -18,7 +18,7 @@ from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOEx
 from pymodbus.framer import FramerType
 from pymodbus.pdu import ModbusPDU
 
-from drivers.link import SerialSettings
+from turncal.drivers.link import SerialSettings
 
 ModbusTransport = Literal["tcp", "rtu"]
 WordOrder = Literal["big", "little"]

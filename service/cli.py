@@ -17,21 +17,26 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from sqlalchemy.engine import make_url
 
-from service import sequencer
-from service.access import Role, issue_key
-from service.connections import DriverConfigError, apply_overrides, build_drivers
-from service.demo import run_demo
-from service.design import NoiseSpec, NoiseSpecError, check_plan
-from service.parts import load_part, part_judge
-from service.profiles import ProfileError, load_profile
-from service.reports import ReportFormat, report_filename
-from service.runner import RunError, RunResult, SlotRequest, execute_run, solve_run
-from service.simulate import serve_simulator
-from service.simulated import bench_truths
-from service.solver import SolverError
-from service.station import StationConfig, StationConfigError, default_sim_station, load_station
-from service.store import Store, StoreError
-from service.units import drift_in_report_units, report_scale, report_value
+from turncal.service.calibration.solver import SolverError
+from turncal.service.calibration.units import drift_in_report_units, report_scale, report_value
+from turncal.service.plans.design import NoiseSpec, NoiseSpecError, check_plan
+from turncal.service.plans.parts import load_part, part_judge
+from turncal.service.plans.profiles import ProfileError, load_profile
+from turncal.service.plans.station_file import (
+    StationConfig,
+    StationConfigError,
+    default_sim_station,
+    load_station,
+)
+from turncal.service.reports import ReportFormat, report_filename
+from turncal.service.sim.demo import run_demo
+from turncal.service.sim.simulator import serve_simulator
+from turncal.service.station import sequencer
+from turncal.service.station.connections import DriverConfigError, apply_overrides, build_drivers
+from turncal.service.station.runner import RunError, RunResult, SlotRequest, execute_run, solve_run
+from turncal.service.station.simulated_bench import bench_truths
+from turncal.service.store import Store, StoreError
+from turncal.service.store.keys import Role, issue_key
 
 app = typer.Typer(help="Turntable automation and data acquisition for MEMS IMU calibration.")
 profile_app = typer.Typer(help="Motion profiles.")
@@ -412,8 +417,8 @@ def serve(
     """
 
     # Imported here: the web stack stays out of the other commands (``turncal sim`` above all).
-    from service.serve import ServeError
-    from service.serve import serve as serve_station
+    from turncal.service.serve import ServeError
+    from turncal.service.serve import serve as serve_station
 
     def body() -> None:
         with opened_store(db) as (store, raw_dir):
@@ -441,8 +446,8 @@ def report(
 ) -> None:
     """Write the batch report of an IMU lot: yield, failure reasons, distributions, outliers."""
     # Imported here: the plotting and PDF stack stays out of the other commands.
-    from service.reports.lot import LotReportError
-    from service.reports.render import lot_report
+    from turncal.service.reports.lot import LotReportError
+    from turncal.service.reports.render import lot_report
 
     def body() -> None:
         with opened_store(db, existing=True) as (store, _):

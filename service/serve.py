@@ -20,14 +20,14 @@ from typing import Any
 import uvicorn
 from fastapi import FastAPI
 
-from service.api.app import create_app
-from service.connections import apply_overrides, build_drivers
-from service.demo import SimulatorProcess, demo_station
-from service.engine import RunEngine
-from service.runner import SlotRequest
-from service.simulate import sim_serials
-from service.station import StationConfig, load_station
-from service.store import Store
+from turncal.service.api.app import create_app
+from turncal.service.plans.station_file import StationConfig, load_station
+from turncal.service.sim.demo import SimulatorProcess, demo_station
+from turncal.service.sim.simulator import sim_serials
+from turncal.service.station.connections import apply_overrides, build_drivers
+from turncal.service.station.engine import RunEngine
+from turncal.service.station.runner import SlotRequest
+from turncal.service.store import Store
 
 SIM_SERIALS = {1: "0000A001", 2: "0000A002"}  # fixed, so that the README's example can name them
 DEFAULT_SIM_SPEED = 100.0

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from service.station import StationConfig, default_sim_station
-from service.store import Store
+from turncal.service.plans.station_file import StationConfig, default_sim_station
+from turncal.service.store import Store
 
 FAST_SPEED = 200.0
 

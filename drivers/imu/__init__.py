@@ -1,5 +1,5 @@
 """IMU drivers: a typed async interface and one module per output format."""
 
-from drivers.imu.base import Imu, ImuError, ImuInfo, ImuTimeout, SampleBlock
+from turncal.drivers.imu.base import Imu, ImuError, ImuInfo, ImuTimeout, SampleBlock
 
 __all__ = ["Imu", "ImuError", "ImuInfo", "ImuTimeout", "SampleBlock"]

@@ -33,6 +33,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any, NamedTuple, cast
 
@@ -43,11 +44,11 @@ from cantools.database.can import Database, Message
 from cantools.database.errors import Error as CantoolsError
 from numpy.typing import NDArray
 
-from drivers.can_bus import CanUrlError, open_bus_within
-from drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock, lost_samples
-from drivers.imu.mtdata2 import unwrap
+from turncal.drivers.can_bus import CanUrlError, open_bus_within
+from turncal.drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock, lost_samples
+from turncal.drivers.imu.mtdata2 import unwrap
 
-DEFAULT_DBC = Path(__file__).with_name("dbc") / "turncal-imu.dbc"
+DEFAULT_DBC = Path(str(files("turncal.drivers.imu.dbc") / "turncal-imu.dbc"))
 """The DBC of the simulated unit, shipped with the package."""
 
 REQUIRED_SIGNALS: dict[str, tuple[str, ...]] = {

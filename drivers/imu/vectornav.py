@@ -12,9 +12,16 @@ import time
 
 import numpy as np
 
-from drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock
-from drivers.imu.vnbinary import COMMON_MASK, GROUPS, IMU_MASK, Parsed, VnParser, ascii_command
-from drivers.link import ByteLink, Chunk, LinkError, LinkTimeout, SerialSettings
+from turncal.drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock
+from turncal.drivers.imu.vnbinary import (
+    COMMON_MASK,
+    GROUPS,
+    IMU_MASK,
+    Parsed,
+    VnParser,
+    ascii_command,
+)
+from turncal.drivers.link import ByteLink, Chunk, LinkError, LinkTimeout, SerialSettings
 
 IMU_RATE_HZ = 800
 """The IMU's internal sample rate that the output divisor divides, Hz."""

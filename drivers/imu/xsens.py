@@ -10,8 +10,8 @@ from __future__ import annotations
 import asyncio
 from collections import deque
 
-from drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock, lost_samples
-from drivers.imu.mtdata2 import (
+from turncal.drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock, lost_samples
+from turncal.drivers.imu.mtdata2 import (
     COUNTER_MODULUS,
     TICKS_PER_SECOND,
     TIME_MODULUS,
@@ -24,7 +24,7 @@ from drivers.imu.mtdata2 import (
     output_configuration,
     unwrap,
 )
-from drivers.link import ByteLink, Chunk, LinkError, LinkTimeout, SerialSettings
+from turncal.drivers.link import ByteLink, Chunk, LinkError, LinkTimeout, SerialSettings
 
 EVERY_FRAME = 0xFFFF  # output frequency: in every MTData2 frame
 MODEL = "Xsens MTi"

@@ -1,8 +1,8 @@
 """The simulated bench: table axes, IMU truth model and physics, in-process adapters."""
 
-from drivers.sim.axis import AxisLimits, AxisMotion, SettleModel, SimAxis
-from drivers.sim.bench import SimBench, SimClock, SimImuLink, SimTurntable, TableCommand
-from drivers.sim.imu_model import (
+from turncal.drivers.sim.axis import AxisLimits, AxisMotion, SettleModel, SimAxis
+from turncal.drivers.sim.bench import SimBench, SimClock, SimImuLink, SimTurntable, TableCommand
+from turncal.drivers.sim.imu_model import (
     EARTH_RATE_RAD_S,
     ImuOutputs,
     ImuSimulator,

@@ -24,9 +24,9 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from drivers.sim.bench import SimBench
-from drivers.sim.faults import Faults
-from drivers.turntable.base import AxesReading, CommandRejected, TableStatus, TurntableError
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.turntable.base import AxesReading, CommandRejected, TableStatus, TurntableError
 
 IDN = "Acutronic,Acutrol3000-SIM,0,turncal-sim"
 ESR_EXECUTION_ERROR = 16

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from drivers.turntable.base import AxisMode
+from turncal.drivers.turntable.base import AxisMode
 
 FloatArray = NDArray[np.float64]
 

@@ -20,9 +20,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock
-from drivers.sim.axis import AxisLimits, SimAxis, quantise
-from drivers.sim.imu_model import (
+from turncal.drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock
+from turncal.drivers.sim.axis import AxisLimits, SimAxis, quantise
+from turncal.drivers.sim.imu_model import (
     FloatArray,
     ImuSimulator,
     ImuTruth,
@@ -30,8 +30,8 @@ from drivers.sim.imu_model import (
     Site,
     parameter_truth,
 )
-from drivers.sim.truth import UnitTruth
-from drivers.turntable.base import (
+from turncal.drivers.sim.truth import UnitTruth
+from turncal.drivers.turntable.base import (
     AXES,
     AxesReading,
     CommandRejected,

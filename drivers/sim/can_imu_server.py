@@ -25,9 +25,9 @@ import numpy as np
 from cantools.database.can import Message
 from numpy.typing import NDArray
 
-from drivers.imu.base import Imu, SampleBlock
-from drivers.imu.can_imu import COMMANDS, ImuDbc, load_imu_dbc
-from drivers.sim.streaming import stream_blocks
+from turncal.drivers.imu.base import Imu, SampleBlock
+from turncal.drivers.imu.can_imu import COMMANDS, ImuDbc, load_imu_dbc
+from turncal.drivers.sim.streaming import stream_blocks
 
 FIRMWARE = (1, 0, 0)
 """Firmware version (major, minor, patch) the unit reports."""

@@ -40,11 +40,11 @@ import can
 import canopen
 from canopen.pdo import PdoMap
 
-from drivers.can_bus import open_bus
-from drivers.sim.bench import SimBench
-from drivers.sim.faults import Faults
-from drivers.turntable.base import CommandRejected, InterlockFault
-from drivers.turntable.canopen402 import shipped_eds
+from turncal.drivers.can_bus import open_bus
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.turntable.base import CommandRejected, InterlockFault
+from turncal.drivers.turntable.canopen402 import shipped_eds
 
 WATCH_PERIOD_S = 0.005
 """Wall seconds between two looks at the bench (target reached) and the fault settings."""

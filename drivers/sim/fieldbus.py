@@ -15,13 +15,13 @@ import asyncio
 from collections.abc import Mapping, Sequence
 from typing import TypedDict
 
-from drivers.modbus_client import WordOrder
-from drivers.sim.bench import SimBench
-from drivers.sim.can_hub import CanHub
-from drivers.sim.can_imu_server import CanImuSimulator, Send
-from drivers.sim.canopen_drives import CanopenDrives
-from drivers.sim.faults import Faults
-from drivers.sim.modbus_drives import ModbusDrives
+from turncal.drivers.modbus_client import WordOrder
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.can_hub import CanHub
+from turncal.drivers.sim.can_imu_server import CanImuSimulator, Send
+from turncal.drivers.sim.canopen_drives import CanopenDrives
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.sim.modbus_drives import ModbusDrives
 
 DRIVE_CHANNEL = "can0"
 IMU_CHANNEL = "can1"

@@ -44,11 +44,11 @@ from pymodbus.pdu import ModbusPDU
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from drivers.modbus_client import WordOrder, int32_from_registers, int32_to_registers
-from drivers.sim.bench import DriveDemand, SimBench
-from drivers.sim.faults import Faults
-from drivers.turntable.base import CommandRejected, InterlockFault
-from drivers.turntable.modbus_az import (
+from turncal.drivers.modbus_client import WordOrder, int32_from_registers, int32_to_registers
+from turncal.drivers.sim.bench import DriveDemand, SimBench
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.turntable.base import CommandRejected, InterlockFault
+from turncal.drivers.turntable.modbus_az import (
     DIRECT_DATA_FIELDS,
     INPUT_ALARM_RESET,
     INPUT_FREE,

@@ -25,13 +25,13 @@ from typing import Any, Literal, NotRequired, Protocol, TypedDict
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.imu.base import SampleBlock
-from drivers.sim.acl_server import AclConnection, AclController
-from drivers.sim.bench import SimBench, SimImuLink
-from drivers.sim.faults import Faults
-from drivers.sim.streaming import stream_blocks
-from drivers.sim.vectornav_server import VectorNavSession
-from drivers.sim.xsens_server import XsensSession, device_id
+from turncal.drivers.imu.base import SampleBlock
+from turncal.drivers.sim.acl_server import AclConnection, AclController
+from turncal.drivers.sim.bench import SimBench, SimImuLink
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.sim.streaming import stream_blocks
+from turncal.drivers.sim.vectornav_server import VectorNavSession
+from turncal.drivers.sim.xsens_server import XsensSession, device_id
 
 ImuFormat = Literal["xsens", "vectornav"]
 WATCH_PERIOD_S = 0.005

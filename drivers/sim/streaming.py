@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable
 
-from drivers.imu.base import Imu, ImuTimeout, SampleBlock
+from turncal.drivers.imu.base import Imu, ImuTimeout, SampleBlock
 
 STREAM_PERIOD_S = 0.005
 """Shortest wall time between two blocks of samples."""

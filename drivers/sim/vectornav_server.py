@@ -22,7 +22,7 @@ from operator import xor
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.imu.base import SampleBlock
+from turncal.drivers.imu.base import SampleBlock
 
 HEADER = bytes.fromhex("FA 05 01 00 10 06")
 MODEL = "VN-100-SIM"

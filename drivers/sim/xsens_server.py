@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.imu.base import SampleBlock
+from turncal.drivers.imu.base import SampleBlock
 
 PREAMBLE = 0xFA
 BID = 0xFF

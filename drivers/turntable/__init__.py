@@ -1,6 +1,6 @@
 """Turntable drivers: a typed async interface and one module per protocol."""
 
-from drivers.turntable.base import (
+from turncal.drivers.turntable.base import (
     AXES,
     AxesReading,
     CommandRejected,

@@ -16,8 +16,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from drivers.link import ByteLink, LinkError, LinkTimeout, SerialSettings
-from drivers.turntable.base import (
+from turncal.drivers.link import ByteLink, LinkError, LinkTimeout, SerialSettings
+from turncal.drivers.turntable.base import (
     AxesReading,
     AxisMode,
     CommandRejected,

@@ -36,8 +36,8 @@ from canopen.profiles.p402 import BaseNode402, State402
 from canopen.sdo.base import SdoVariable
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from drivers.can_bus import CanUrlError, open_bus_within
-from drivers.turntable.base import (
+from turncal.drivers.can_bus import CanUrlError, open_bus_within
+from turncal.drivers.turntable.base import (
     AXES,
     AxesReading,
     AxisMode,
@@ -88,7 +88,7 @@ INT32 = (-(1 << 31), (1 << 31) - 1)
 
 def shipped_eds() -> str:
     """Path of the EDS shipped with this package (``eds/turncal-drive.eds``)."""
-    resource = files("drivers.turntable") / "eds" / "turncal-drive.eds"
+    resource = files("turncal.drivers.turntable.eds") / "turncal-drive.eds"
     with as_file(resource) as path:
         return str(path)
 

@@ -24,8 +24,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from drivers.link import SerialSettings
-from drivers.modbus_client import (
+from turncal.drivers.link import SerialSettings
+from turncal.drivers.modbus_client import (
     INT32_MAX,
     INT32_MIN,
     ModbusError,
@@ -37,7 +37,7 @@ from drivers.modbus_client import (
     int32_from_registers,
     int32_to_registers,
 )
-from drivers.turntable.base import (
+from turncal.drivers.turntable.base import (
     AXES,
     AxesReading,
     AxisMode,

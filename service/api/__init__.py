@@ -11,7 +11,7 @@ from typing import Annotated, cast
 
 from fastapi import Depends, Request
 
-from service.engine import RunEngine
+from turncal.service.station.engine import RunEngine
 
 API_PREFIX = "/api/v1"
 

@@ -5,18 +5,19 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
-from service.api.auth import AuditMiddleware
-from service.api.metrics import HttpMetrics, MetricsMiddleware
-from service.api.models import Problem
-from service.api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
-from service.api.routes import calibrations, keys, lots, runs, system, turntable, units
-from service.engine import RunEngine
+from turncal.service.api.auth import AuditMiddleware
+from turncal.service.api.metrics import HttpMetrics, MetricsMiddleware
+from turncal.service.api.models import Problem
+from turncal.service.api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
+from turncal.service.api.routes import calibrations, keys, lots, runs, system, turntable, units
+from turncal.service.station.engine import RunEngine
 
 ROUTERS = (
     runs.router,
@@ -28,7 +29,7 @@ ROUTERS = (
     system.router,
     system.metrics_router,
 )
-WEB_DIR = Path(__file__).resolve().parents[2] / "web"  # the dashboard's static files
+WEB_DIR = Path(str(files("turncal.web")))  # the dashboard's static files, package data
 PROBLEM_CONTENT = {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}
 DESCRIPTION = """\
 Calibration runs on a 3-axis turntable for the production line. Every route but

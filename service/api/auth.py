@@ -10,10 +10,10 @@ from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.access import Principal, Role, authenticate
-from service.api import EngineDep
-from service.api.problems import ApiProblem
-from service.store import Store, StoreError
+from turncal.service.api import EngineDep
+from turncal.service.api.problems import ApiProblem
+from turncal.service.store import Store, StoreError
+from turncal.service.store.keys import Principal, Role, authenticate
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 PRINCIPAL = "principal"  # request-state entries the audit reads

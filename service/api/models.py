@@ -10,8 +10,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from service.access import Role
-from service.store.store import RunStatus
+from turncal.service.store.keys import Role
+from turncal.service.store.store import RunStatus
 
 SERIAL_PATTERN = r"^[0-9A-Za-z_-]{1,32}$"
 ROW_ID_MAX = 2**63 - 1  # ids and versions are 64-bit database integers

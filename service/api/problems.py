@@ -16,7 +16,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
-from service.engine import (
+from turncal.service.station.engine import (
     EngineError,
     IdempotencyConflict,
     InvalidState,
@@ -24,7 +24,7 @@ from service.engine import (
     TableBusy,
     UnknownRun,
 )
-from service.store import StoreError
+from turncal.service.store import StoreError
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_TYPE_ROOT = "/problems/"  # relative URI references, resolved against the service

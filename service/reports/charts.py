@@ -15,8 +15,8 @@ from reportlab.graphics.charts.axes import XValueAxis, YValueAxis
 from reportlab.graphics.shapes import Circle, Drawing, Line, Rect, String
 from reportlab.lib import colors
 
-from service.reports.lot import ParameterSummary
-from service.reports.statistics import FloatArray, ParetoBar, histogram_edges
+from turncal.service.reports.lot import ParameterSummary
+from turncal.service.reports.statistics import FloatArray, ParetoBar, histogram_edges
 
 BAR = colors.HexColor("#4a7ab5")
 FAILED = colors.HexColor("#c0392b")

@@ -13,10 +13,10 @@ from __future__ import annotations
 import csv
 import io
 
-from service.parts import PARAMETER_NAMES, TRIADS
-from service.reports.lot import LotReport
-from service.reports.members import ReportedCalibration
-from service.units import report_scale
+from turncal.service.calibration.units import report_scale
+from turncal.service.plans.parts import PARAMETER_NAMES, TRIADS
+from turncal.service.reports.lot import LotReport
+from turncal.service.reports.members import ReportedCalibration
 
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
 UNIT_COLUMNS = ("lot", "serial", "part", "status", "version_role")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from html import escape
 
-from service.reports.charts import histogram, pareto_chart, per_unit_chart, svg_data_uri
-from service.reports.lot import LotReport
-from service.reports.tables import (
+from turncal.service.reports.charts import histogram, pareto_chart, per_unit_chart, svg_data_uri
+from turncal.service.reports.lot import LotReport
+from turncal.service.reports.tables import (
     TextTable,
     attention_table,
     header_fields,

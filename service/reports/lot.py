@@ -19,15 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
-from service.parts import PARAMETER_NAMES, PartError, PartLimits, load_part
-from service.reports.members import (
+from turncal.service.calibration.units import report_scale
+from turncal.service.plans.parts import PARAMETER_NAMES, PartError, PartLimits, load_part
+from turncal.service.reports.members import (
     STATUSES,
     ReportedCalibration,
     UnitLine,
     UnitStatus,
     lot_membership,
 )
-from service.reports.statistics import (
+from turncal.service.reports.statistics import (
     OUTLIER_SCORE,
     Capability,
     FloatArray,
@@ -36,8 +37,7 @@ from service.reports.statistics import (
     pareto,
     robust_scores,
 )
-from service.store import Store
-from service.units import report_scale
+from turncal.service.store import Store
 
 MIN_OUTLIER_COUNT = 8
 """Fewest values of a parameter for its outliers to be scored."""

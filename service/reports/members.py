@@ -14,11 +14,11 @@ from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from service.parts import PARAMETER_NAMES, TRIADS
-from service.records import CalibrationRecord
-from service.store.lots import LotContents
-from service.store.reviews import approval
-from service.units import report_scale, report_value
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.calibration.units import report_scale, report_value
+from turncal.service.plans.parts import PARAMETER_NAMES, TRIADS
+from turncal.service.store.lots import LotContents
+from turncal.service.store.reviews import approval
 
 UnitStatus = Literal["passed", "failed", "no verdict", "revoked", "not calibrated"]
 STATUSES: tuple[UnitStatus, ...] = ("passed", "failed", "no verdict", "revoked", "not calibrated")

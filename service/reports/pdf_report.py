@@ -28,9 +28,9 @@ from reportlab.platypus import (
     TableStyle,
 )
 
-from service.reports.charts import histogram, pareto_chart, per_unit_chart
-from service.reports.lot import LotReport
-from service.reports.tables import (
+from turncal.service.reports.charts import histogram, pareto_chart, per_unit_chart
+from turncal.service.reports.lot import LotReport
+from turncal.service.reports.tables import (
     TextTable,
     attention_table,
     header_fields,

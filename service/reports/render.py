@@ -5,12 +5,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from service.reports import ReportFormat
-from service.reports.csv_report import render_csv
-from service.reports.html_report import render_html
-from service.reports.lot import LotReport, build_lot_report
-from service.reports.pdf_report import render_pdf
-from service.store import Store
+from turncal.service.reports import ReportFormat
+from turncal.service.reports.csv_report import render_csv
+from turncal.service.reports.html_report import render_html
+from turncal.service.reports.lot import LotReport, build_lot_report
+from turncal.service.reports.pdf_report import render_pdf
+from turncal.service.store import Store
 
 RENDERERS: dict[str, Callable[[LotReport], bytes]] = {
     "html": render_html,

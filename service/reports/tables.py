@@ -11,11 +11,11 @@ from datetime import UTC, datetime
 
 import numpy as np
 
-from service.parts import TRIADS
-from service.reports.lot import LotReport
-from service.reports.members import STATUSES, ReportedCalibration
-from service.reports.statistics import FloatArray
-from service.units import report_scale
+from turncal.service.calibration.units import report_scale
+from turncal.service.plans.parts import TRIADS
+from turncal.service.reports.lot import LotReport
+from turncal.service.reports.members import STATUSES, ReportedCalibration
+from turncal.service.reports.statistics import FloatArray
 
 MISSING = "—"
 KEY_PARAMETERS = tuple(f"{triad}.b.{axis}" for triad in TRIADS for axis in "xyz")

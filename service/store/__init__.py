@@ -1,7 +1,7 @@
 """Persistent storage of units, runs, windows and calibration versions."""
 
-from service.store.base import StoreError
-from service.store.migrations import SCHEMA_VERSION
-from service.store.store import Store
+from turncal.service.store.base import StoreError
+from turncal.service.store.migrations import SCHEMA_VERSION
+from turncal.service.store.store import Store
 
 __all__ = ["SCHEMA_VERSION", "Store", "StoreError"]

@@ -11,7 +11,7 @@ from sqlalchemy import Engine
 from sqlalchemy.engine import Connection
 from sqlalchemy.exc import DBAPIError, SQLAlchemyError
 
-from service.store.schema import begin_write
+from turncal.service.store.schema import begin_write
 
 PASSWORD_IN_URL = re.compile(r"(://[^/@:]*:)[^/@]*@")  # the password in a URL, hidden in messages
 

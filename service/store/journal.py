@@ -6,8 +6,8 @@ from typing import Any
 
 from sqlalchemy import insert, select
 
-from service.store.base import StoreBase
-from service.store.schema import idempotency_keys, run_events, utc_now
+from turncal.service.store.base import StoreBase
+from turncal.service.store.schema import idempotency_keys, run_events, utc_now
 
 
 class JournalTables(StoreBase):

@@ -7,11 +7,11 @@ from typing import Any
 
 from sqlalchemy import and_, select
 
-from service.records import CalibrationRecord
-from service.store.base import StoreBase
-from service.store.reviews import review_rows
-from service.store.rows import calibration_from_row
-from service.store.schema import (
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.store.base import StoreBase
+from turncal.service.store.reviews import review_rows
+from turncal.service.store.rows import calibration_from_row
+from turncal.service.store.schema import (
     active_calibrations,
     calibrations,
     run_slots,

@@ -31,7 +31,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.engine import Connection
 
-from service.store.schema import begin_write, utc_now
+from turncal.service.store.schema import begin_write, utc_now
 
 Migration = Callable[[Connection], None]
 

@@ -13,10 +13,15 @@ from typing import Any, Literal
 from sqlalchemy import ColumnElement, delete, insert, select
 from sqlalchemy.engine import Connection
 
-from service.records import CalibrationRecord
-from service.store.base import StoreBase, StoreError
-from service.store.rows import activate, calibration_from_row, require_unit
-from service.store.schema import active_calibrations, calibration_reviews, calibrations, utc_now
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.store.base import StoreBase, StoreError
+from turncal.service.store.rows import activate, calibration_from_row, require_unit
+from turncal.service.store.schema import (
+    active_calibrations,
+    calibration_reviews,
+    calibrations,
+    utc_now,
+)
 
 ReviewAction = Literal["approve", "revoke"]
 

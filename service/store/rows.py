@@ -10,9 +10,9 @@ from typing import Any
 from sqlalchemy import JSON, Float, Integer, insert, select, update
 from sqlalchemy.engine import Connection, RowMapping
 
-from service.records import CalibrationRecord, ParameterEstimate, WindowRecord
-from service.store.base import StoreError
-from service.store.schema import active_calibrations, units, windows
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from turncal.service.store.base import StoreError
+from turncal.service.store.schema import active_calibrations, units, windows
 
 WINDOW_VECTORS = tuple(c.name for c in windows.columns if isinstance(c.type, JSON))
 

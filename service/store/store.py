@@ -16,14 +16,14 @@ from sqlalchemy import Engine, and_, func, insert, select, update
 from sqlalchemy.engine import URL, Connection, make_url
 from sqlalchemy.exc import SQLAlchemyError
 
-from service.records import CalibrationRecord, WindowRecord
-from service.store.access import AccessTables
-from service.store.base import PASSWORD_IN_URL, StoreError, reason
-from service.store.journal import JournalTables
-from service.store.lots import LotTables
-from service.store.migrations import SchemaVersionError, schema_version, upgrade
-from service.store.reviews import ReviewTables, approval
-from service.store.rows import (
+from turncal.service.calibration.records import CalibrationRecord, WindowRecord
+from turncal.service.store.base import PASSWORD_IN_URL, StoreError, reason
+from turncal.service.store.journal import JournalTables
+from turncal.service.store.key_tables import AccessTables
+from turncal.service.store.lots import LotTables
+from turncal.service.store.migrations import SchemaVersionError, schema_version, upgrade
+from turncal.service.store.reviews import ReviewTables, approval
+from turncal.service.store.rows import (
     activate,
     calibration_from_row,
     calibration_row,
@@ -31,7 +31,7 @@ from service.store.rows import (
     window_from_row,
     window_row,
 )
-from service.store.schema import (
+from turncal.service.store.schema import (
     active_calibrations,
     begin_write,
     calibration_reviews,

@@ -6,7 +6,7 @@ import socket
 
 import pytest
 
-from drivers.can_bus import CanOpenTimeout, CanUrlError, open_bus, open_bus_within
+from turncal.drivers.can_bus import CanOpenTimeout, CanUrlError, open_bus, open_bus_within
 
 
 @pytest.mark.parametrize(

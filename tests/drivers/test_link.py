@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from drivers.link import ByteLink, LinkError, LinkTimeout
+from turncal.drivers.link import ByteLink, LinkError, LinkTimeout
 
 
 async def echo_server() -> tuple[asyncio.Server, int]:

@@ -5,11 +5,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from service.profiles import load_profile
-from service.runner import RunResult, SlotRequest, execute_run
-from service.simulated import bench_truths, build_bench
-from service.station import StationConfig
-from service.store import Store
+from turncal.service.plans.profiles import load_profile
+from turncal.service.plans.station_file import StationConfig
+from turncal.service.station.runner import RunResult, SlotRequest, execute_run
+from turncal.service.station.simulated_bench import bench_truths, build_bench
+from turncal.service.store import Store
 
 
 def calibrate(

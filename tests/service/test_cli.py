@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from service.cli import app
-from service.store import Store
 from tests.service.store.test_store import PROFILES, calibration
+from turncal.service.cli import app
+from turncal.service.store import Store
 
 runner = CliRunner()
 

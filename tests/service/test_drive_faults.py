@@ -10,16 +10,16 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers.sim.faults import Faults
-from drivers.sim.fieldbus import FieldbusServers
-from drivers.sim.servers import ImuFormat, SimServers
-from service.connections import build_drivers
-from service.profiles import load_profile
-from service.runner import RunError, RunResult, SlotRequest, execute_run
-from service.sequencer import Progress
-from service.simulate import wire_station
-from service.simulated import build_bench
-from service.store import Store
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.sim.fieldbus import FieldbusServers
+from turncal.drivers.sim.servers import ImuFormat, SimServers
+from turncal.service.plans.profiles import load_profile
+from turncal.service.sim.simulator import wire_station
+from turncal.service.station.connections import build_drivers
+from turncal.service.station.runner import RunError, RunResult, SlotRequest, execute_run
+from turncal.service.station.sequencer import Progress
+from turncal.service.station.simulated_bench import build_bench
+from turncal.service.store import Store
 
 SERIALS = {1: "0388A1F2", 2: "0100012345"}
 FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}

@@ -5,11 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from service.calibrate import solve_windows
-from service.runner import RunError, solve_run
-from service.store import Store
 from tests.conftest import sim_station
 from tests.service.calibration_helpers import calibrate, normalised_errors
+from turncal.service.calibration.calibrate import solve_windows
+from turncal.service.station.runner import RunError, solve_run
+from turncal.service.store import Store
 
 QUICK = ("accel-24", "gyro-quick")
 

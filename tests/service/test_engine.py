@@ -20,8 +20,13 @@ from typing import Any
 import pytest
 import yaml
 
-from service.connections import build_drivers
-from service.engine import (
+from tests.conftest import sim_station
+from tests.service.test_sequencer_pause import HANG_S, SHORT_PLAN, write_short_plan
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.plans.profiles import parse_profile
+from turncal.service.plans.station_file import StationConfig, parse_station
+from turncal.service.station.connections import build_drivers
+from turncal.service.station.engine import (
     Event,
     IdempotencyConflict,
     InvalidState,
@@ -31,13 +36,8 @@ from service.engine import (
     TableBusy,
     UnknownRun,
 )
-from service.profiles import parse_profile
-from service.records import CalibrationRecord
-from service.runner import SlotRequest
-from service.station import StationConfig, parse_station
-from service.store import Store
-from tests.conftest import sim_station
-from tests.service.test_sequencer_pause import HANG_S, SHORT_PLAN, write_short_plan
+from turncal.service.station.runner import SlotRequest
+from turncal.service.store import Store
 
 SERIALS = {1: "0388A1F2", 2: "0388B7C4"}
 UNIT = {1: SERIALS[1]}  # one unit in slot 1: the runs that need no second slot

@@ -12,16 +12,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.exports import (
+from turncal.service.calibration.exports import (
     EXPORT_FORMAT,
     EXPORT_FORMAT_VERSION,
     calibration_c_header,
     calibration_csv,
     calibration_json,
 )
-from service.records import CalibrationRecord, ParameterEstimate
-from service.solver import parameter_names
-from service.units import report_scale, report_value
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
+from turncal.service.calibration.solver import parameter_names
+from turncal.service.calibration.units import report_scale, report_value
 
 AXES = "xyz"
 TRIADS = ("accel", "gyro")

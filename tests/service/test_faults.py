@@ -5,13 +5,13 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers.sim import SimBench
-from service.profiles import load_profile
-from service.runner import RunError, SlotRequest, execute_run
-from service.sequencer import Progress
-from service.simulated import build_bench
-from service.store import Store
 from tests.conftest import sim_station
+from turncal.drivers.sim import SimBench
+from turncal.service.plans.profiles import load_profile
+from turncal.service.station.runner import RunError, SlotRequest, execute_run
+from turncal.service.station.sequencer import Progress
+from turncal.service.station.simulated_bench import build_bench
+from turncal.service.store import Store
 
 SERIAL = "0388A1F2"
 

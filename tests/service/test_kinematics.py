@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from service import kinematics as k
+from turncal.service.calibration import kinematics as k
 
 GEOMETRY = k.Geometry()
 LATITUDE = 44.82

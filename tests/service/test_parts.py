@@ -8,8 +8,10 @@ from typing import Any
 import pytest
 import yaml
 
-from drivers.sim.imu_model import ImuTruth, parameter_truth
-from service.parts import (
+from turncal.drivers.sim.imu_model import ImuTruth, parameter_truth
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
+from turncal.service.calibration.units import report_value
+from turncal.service.plans.parts import (
     PARAMETER_NAMES,
     PARTS_DIR,
     PartError,
@@ -17,8 +19,6 @@ from service.parts import (
     known_parts,
     load_part,
 )
-from service.records import CalibrationRecord, ParameterEstimate
-from service.units import report_value
 
 MG = 9.80665e-3  # m/s^2
 DEG_PER_HOUR = math.radians(1.0) / 3600.0  # rad/s

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.profiles import (
+from turncal.service.plans.profiles import (
     PROFILE_DIR,
     ProfileError,
     RateStep,
@@ -21,7 +21,7 @@ from service.profiles import (
     predict_step_durations,
     profile_summary,
 )
-from service.station import AxisLimits, TableLimits
+from turncal.service.plans.station_file import AxisLimits, TableLimits
 
 
 def _rot(axis: str, deg: float) -> np.ndarray:

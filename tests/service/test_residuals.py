@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from service.records import CalibrationRecord, ParameterEstimate, WindowRecord
-from service.residuals import calibration_residuals
-from service.units import report_scale
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from turncal.service.calibration.residuals import calibration_residuals
+from turncal.service.calibration.units import report_scale
 
 AXES = "xyz"
 G = 9.80665

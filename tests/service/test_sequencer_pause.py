@@ -13,15 +13,21 @@ from pathlib import Path
 
 import pytest
 
-from drivers.sim import SimBench
-from drivers.turntable import AxesReading
-from service.profiles import Profile, RateStep, load_profile, predict_step_durations
-from service.runner import RunError, RunResult, SlotRequest, carry_out_run, register_run
-from service.sequencer import Progress, RunControl, RunHooks
-from service.simulated import build_bench
-from service.station import StationConfig
-from service.store import Store
 from tests.conftest import sim_station
+from turncal.drivers.sim import SimBench
+from turncal.drivers.turntable import AxesReading
+from turncal.service.plans.profiles import Profile, RateStep, load_profile, predict_step_durations
+from turncal.service.plans.station_file import StationConfig
+from turncal.service.station.runner import (
+    RunError,
+    RunResult,
+    SlotRequest,
+    carry_out_run,
+    register_run,
+)
+from turncal.service.station.sequencer import Progress, RunControl, RunHooks
+from turncal.service.station.simulated_bench import build_bench
+from turncal.service.store import Store
 
 SERIAL = "0388A1F2"
 HANG_S = 120.0  # a wait this long has hung: fail instead of waiting on

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from service import solver
+from turncal.service.calibration import solver
 
 
 def balanced_references(g: float = 9.8) -> np.ndarray:

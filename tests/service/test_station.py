@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from service.station import StationConfigError, load_station, parse_station
+from turncal.service.plans.station_file import StationConfigError, load_station, parse_station
 
 MINIMAL = {"site": {"latitude_deg": 44.82}}
 

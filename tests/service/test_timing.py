@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from service.streams import CLOCK_CONTEXT_S
-from service.timing import TimingError, fit_clock
+from turncal.service.calibration.timing import TimingError, fit_clock
+from turncal.service.station.streams import CLOCK_CONTEXT_S
 
 SPEED = 200.0
 """Sample-clock seconds per host second, as on a simulated bench at 200x."""

@@ -10,9 +10,9 @@ shows the fit doing the work.
 import numpy as np
 import pytest
 
-from service import kinematics
-from service.timing import ClockMap
-from service.windows import (
+from turncal.service.calibration import kinematics
+from turncal.service.calibration.timing import ClockMap
+from turncal.service.calibration.windows import (
     SlotKinematics,
     TableTrack,
     WindowHeader,

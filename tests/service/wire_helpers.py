@@ -7,15 +7,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from service.simulated import file_truths
-from service.store import Store
+from turncal.service.station.simulated_bench import file_truths
+from turncal.service.store import Store
 
 
 class Simulator:
     """``turncal sim`` in its own process; ``where`` is its first line of output."""
 
     def __init__(self, station: Path, truth: Path, pty: bool = False) -> None:
-        command = [sys.executable, "-m", "service.cli", "sim", "--config", str(station)]
+        command = [sys.executable, "-m", "turncal.service.cli", "sim", "--config", str(station)]
         command += ["--truth", str(truth)] + (["--pty"] if pty else [])
         self.truth = truth
         self.process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
@@ -50,7 +50,7 @@ def calibrate(
     ``tmp_path / "station.toml"`` and the database ``tmp_path / "db.sqlite"``.
     """
     result = tmp_path / "result.json"
-    command = [sys.executable, "-m", "service.cli", "run"]
+    command = [sys.executable, "-m", "turncal.service.cli", "run"]
     command += ["--config", str(tmp_path / "station.toml")]
     command += [arg for name in plan for arg in ("--profile", name)]
     command += [arg for slot, serial in serials.items() for arg in ("--serial", f"{slot}={serial}")]

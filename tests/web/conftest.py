@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Browser, Page, ViewportSize, sync_playwright
 
-from service.access import issue_key
-from service.serve import simulated_bench
 from tests.service.api.conftest import LiveService, running_service
+from turncal.service.serve import simulated_bench
+from turncal.service.store.keys import issue_key
 
 SPEED = 100.0  # simulated bench speed-up: a run takes seconds, slow enough to watch it move
 CHROMIUM = Path("/usr/bin/chromium")  # Debian's chromium package

@@ -11,9 +11,9 @@ import re
 import httpx
 from playwright.sync_api import Page, ViewportSize, expect
 
-from service.serve import SIM_SERIALS
 from tests.service.api.conftest import run_to_end, start_body
 from tests.web.conftest import Dashboard, screenshot
+from turncal.service.serve import SIM_SERIALS
 
 TABLET = ViewportSize(width=768, height=1024)
 RUN_TIMEOUT_MS = 90_000  # a whole run at the test speed, paused once, with margin

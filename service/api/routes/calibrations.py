@@ -8,23 +8,23 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Body, Path, Query
 from fastapi.responses import JSONResponse, Response
 
-from service import exports
-from service.api import API_PREFIX, EngineDep
-from service.api.auth import StationKey, TechnicianKey
-from service.api.models import (
+from turncal.service.api import API_PREFIX, EngineDep
+from turncal.service.api.auth import StationKey, TechnicianKey
+from turncal.service.api.models import (
     ROW_ID_MAX,
     Approval,
     CalibrationResiduals,
     CalibrationView,
     Revocation,
 )
-from service.api.problems import problem_responses
-from service.api.routes.units import Serial, known_unit
-from service.records import CalibrationRecord, ParameterEstimate
-from service.residuals import calibration_residuals
-from service.store import Store
-from service.store.reviews import approval
-from service.units import report_scale, report_value
+from turncal.service.api.problems import problem_responses
+from turncal.service.api.routes.units import Serial, known_unit
+from turncal.service.calibration import exports
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
+from turncal.service.calibration.residuals import calibration_residuals
+from turncal.service.calibration.units import report_scale, report_value
+from turncal.service.store import Store
+from turncal.service.store.reviews import approval
 
 router = APIRouter(prefix=API_PREFIX, tags=["calibrations"])
 

@@ -6,12 +6,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path
 
-from service.access import issue_key
-from service.api import API_PREFIX, EngineDep
-from service.api.auth import AdminKey
-from service.api.models import ROW_ID_MAX, IssuedKey, KeyView, NewKey
-from service.api.problems import ApiProblem, problem_responses
-from service.store import Store
+from turncal.service.api import API_PREFIX, EngineDep
+from turncal.service.api.auth import AdminKey
+from turncal.service.api.models import ROW_ID_MAX, IssuedKey, KeyView, NewKey
+from turncal.service.api.problems import ApiProblem, problem_responses
+from turncal.service.store import Store
+from turncal.service.store.keys import issue_key
 
 router = APIRouter(prefix=API_PREFIX, tags=["keys"])
 

@@ -7,11 +7,11 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 from fastapi.responses import Response
 
-from service.api import API_PREFIX, EngineDep
-from service.api.auth import StationKey
-from service.api.models import LotSummary, LotUnit
-from service.api.problems import ApiProblem, problem_responses
-from service.reports import MEDIA_TYPES, ReportFormat, report_filename
+from turncal.service.api import API_PREFIX, EngineDep
+from turncal.service.api.auth import StationKey
+from turncal.service.api.models import LotSummary, LotUnit
+from turncal.service.api.problems import ApiProblem, problem_responses
+from turncal.service.reports import MEDIA_TYPES, ReportFormat, report_filename
 
 router = APIRouter(prefix=API_PREFIX, tags=["lots"])
 
@@ -88,8 +88,8 @@ def lot_report(
 ) -> Response:
     """The lot's report (404: unknown lot, or no calibration in it yet; 409: mixed parts)."""
     # Imported here: the plotting and PDF stack loads on the first report, not at start-up.
-    from service.reports.lot import LotReportError, MixedPartsError
-    from service.reports.render import lot_report as render_lot_report
+    from turncal.service.reports.lot import LotReportError, MixedPartsError
+    from turncal.service.reports.render import lot_report as render_lot_report
 
     try:
         document = render_lot_report(engine.store, lot, report_format, include_superseded)

@@ -10,13 +10,13 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
-from service.api import API_PREFIX, EngineDep
-from service.api.auth import StationKey, TechnicianKey, note_audit
-from service.api.models import ROW_ID_MAX, RunView, StartRun, WindowView
-from service.api.problems import problem_responses
-from service.engine import Event, RunEngine, StartRequest
-from service.runner import SlotRequest
-from service.store.store import TERMINAL_STATUSES, RunStatus
+from turncal.service.api import API_PREFIX, EngineDep
+from turncal.service.api.auth import StationKey, TechnicianKey, note_audit
+from turncal.service.api.models import ROW_ID_MAX, RunView, StartRun, WindowView
+from turncal.service.api.problems import problem_responses
+from turncal.service.station.engine import Event, RunEngine, StartRequest
+from turncal.service.station.runner import SlotRequest
+from turncal.service.store.store import TERMINAL_STATUSES, RunStatus
 
 router = APIRouter(prefix=API_PREFIX, tags=["runs"])
 

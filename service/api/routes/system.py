@@ -9,10 +9,10 @@ from fastapi import APIRouter, Query
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from service.api import API_PREFIX, EngineDep
-from service.api.auth import AdminKey, StationKey
-from service.api.models import AuditEntry, Health
-from service.api.problems import problem_responses
+from turncal.service.api import API_PREFIX, EngineDep
+from turncal.service.api.auth import AdminKey, StationKey
+from turncal.service.api.models import AuditEntry, Health
+from turncal.service.api.problems import problem_responses
 
 router = APIRouter(prefix=API_PREFIX, tags=["system"])
 metrics_router = APIRouter(tags=["system"])

@@ -6,10 +6,10 @@ from typing import Any
 
 from fastapi import APIRouter
 
-from service.api import API_PREFIX, EngineDep
-from service.api.auth import StationKey, TechnicianKey
-from service.api.models import Jog, TableState
-from service.api.problems import problem_responses
+from turncal.service.api import API_PREFIX, EngineDep
+from turncal.service.api.auth import StationKey, TechnicianKey
+from turncal.service.api.models import Jog, TableState
+from turncal.service.api.problems import problem_responses
 
 router = APIRouter(prefix=API_PREFIX, tags=["turntable"])
 

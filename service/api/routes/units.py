@@ -6,11 +6,11 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path
 
-from service.api import API_PREFIX, EngineDep
-from service.api.auth import StationKey
-from service.api.models import UnitView
-from service.api.problems import ApiProblem, problem_responses
-from service.store import Store
+from turncal.service.api import API_PREFIX, EngineDep
+from turncal.service.api.auth import StationKey
+from turncal.service.api.models import UnitView
+from turncal.service.api.problems import ApiProblem, problem_responses
+from turncal.service.store import Store
 
 router = APIRouter(prefix=API_PREFIX, tags=["units"])
 

@@ -11,11 +11,11 @@ import can
 import numpy as np
 import pytest
 
-from drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
-from drivers.imu.can_imu import DEFAULT_DBC, CanImu, FrameAssembler, load_imu_dbc
-from drivers.sim.bench import SimBench
-from drivers.sim.can_imu_server import CanImuSimulator
-from drivers.sim.imu_model import ImuTruth, Site, true_inputs
+from turncal.drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
+from turncal.drivers.imu.can_imu import DEFAULT_DBC, CanImu, FrameAssembler, load_imu_dbc
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.can_imu_server import CanImuSimulator
+from turncal.drivers.sim.imu_model import ImuTruth, Site, true_inputs
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 SERIAL = "0388A1F2"

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from drivers.imu.mtdata2 import (
+from turncal.drivers.imu.mtdata2 import (
     COUNTER_MODULUS,
     TIME_MODULUS,
     FrameParser,

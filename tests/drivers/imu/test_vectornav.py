@@ -8,9 +8,9 @@ from functools import reduce
 import numpy as np
 import pytest
 
-from drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
-from drivers.imu.vectornav import VectorNavImu
-from drivers.imu.vnbinary import encode_packets
+from turncal.drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
+from turncal.drivers.imu.vectornav import VectorNavImu
+from turncal.drivers.imu.vnbinary import encode_packets
 
 RRG_MODEL = b"$VNRRG,01*72\r\n"
 RRG_SERIAL = b"$VNRRG,03*70\r\n"

@@ -5,7 +5,7 @@ import binascii
 import numpy as np
 import pytest
 
-from drivers.imu.vnbinary import (
+from turncal.drivers.imu.vnbinary import (
     AsciiLine,
     Parsed,
     VnParser,

@@ -8,9 +8,9 @@ from collections.abc import Awaitable, Callable
 import numpy as np
 import pytest
 
-from drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
-from drivers.imu.mtdata2 import TIME_MODULUS, encode_mtdata2
-from drivers.imu.xsens import XsensImu
+from turncal.drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
+from turncal.drivers.imu.mtdata2 import TIME_MODULUS, encode_mtdata2
+from turncal.drivers.imu.xsens import XsensImu
 
 Device = Callable[[asyncio.StreamReader, asyncio.StreamWriter], Awaitable[None]]
 

@@ -9,11 +9,11 @@ from collections.abc import Awaitable, Callable
 import pytest
 import serial
 
-from drivers.sim.acl_server import IDN
-from drivers.sim.axis import AxisLimits
-from drivers.sim.bench import SimBench, TableCommand
-from drivers.sim.imu_model import Site
-from drivers.sim.servers import ServerUrls, SimServers
+from turncal.drivers.sim.acl_server import IDN
+from turncal.drivers.sim.axis import AxisLimits
+from turncal.drivers.sim.bench import SimBench, TableCommand
+from turncal.drivers.sim.imu_model import Site
+from turncal.drivers.sim.servers import ServerUrls, SimServers
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 CONTINUOUS = AxisLimits(rate_max_deg_s=300.0, accel_max_deg_s2=200.0)

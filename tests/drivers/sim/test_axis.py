@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers.sim.axis import AxisLimits, AxisMotion, SettleModel, SimAxis, quantise
+from turncal.drivers.sim.axis import AxisLimits, AxisMotion, SettleModel, SimAxis, quantise
 
 LIMITS = AxisLimits(rate_max_deg_s=50.0, accel_max_deg_s2=100.0)
 NO_SETTLE = SettleModel(amplitude_deg=0.0)

@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
-from drivers.imu import Imu, ImuError, ImuTimeout, SampleBlock
-from drivers.sim.axis import AxisLimits
-from drivers.sim.bench import SimBench, SimImuLink, SimTurntable
-from drivers.sim.imu_model import EARTH_RATE_RAD_S, ImuTruth, SimGeometry, Site
-from drivers.turntable import (
+from turncal.drivers.imu import Imu, ImuError, ImuTimeout, SampleBlock
+from turncal.drivers.sim.axis import AxisLimits
+from turncal.drivers.sim.bench import SimBench, SimImuLink, SimTurntable
+from turncal.drivers.sim.imu_model import EARTH_RATE_RAD_S, ImuTruth, SimGeometry, Site
+from turncal.drivers.turntable import (
     CommandRejected,
     InterlockFault,
     Turntable,

@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 import can
 import pytest
 
-from drivers.sim.can_hub import CanHub, frame_line, parse_send
+from turncal.drivers.sim.can_hub import CanHub, frame_line, parse_send
 
 T = TypeVar("T")
 RECEIVE_TIMEOUT_S = 2.0

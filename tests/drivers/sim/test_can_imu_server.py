@@ -7,10 +7,10 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from drivers.imu.base import SampleBlock
-from drivers.sim.bench import SimBench
-from drivers.sim.can_imu_server import CanImuSimulator
-from drivers.sim.imu_model import ImuTruth, Site
+from turncal.drivers.imu.base import SampleBlock
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.can_imu_server import CanImuSimulator
+from turncal.drivers.sim.imu_model import ImuTruth, Site
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 SERIAL = "0388A1F2"

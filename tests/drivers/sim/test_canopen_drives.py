@@ -8,11 +8,11 @@ import struct
 
 import can
 
-from drivers.sim.axis import AxisLimits
-from drivers.sim.bench import SimBench
-from drivers.sim.canopen_drives import CanopenDrives
-from drivers.sim.faults import Faults
-from drivers.sim.imu_model import Site
+from turncal.drivers.sim.axis import AxisLimits
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.canopen_drives import CanopenDrives
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.sim.imu_model import Site
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 CONTINUOUS = AxisLimits(rate_max_deg_s=300.0, accel_max_deg_s2=200.0)

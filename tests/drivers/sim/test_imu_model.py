@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from drivers.sim.imu_model import (
+from turncal.drivers.sim.imu_model import (
     EARTH_RATE_RAD_S,
     ImuSimulator,
     ImuTruth,

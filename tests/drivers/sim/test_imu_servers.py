@@ -11,12 +11,12 @@ from operator import xor
 
 import numpy as np
 
-from drivers.sim.bench import SimBench
-from drivers.sim.faults import Faults
-from drivers.sim.imu_model import ImuTruth, Site
-from drivers.sim.servers import ServerUrls, SimServers
-from drivers.sim.vectornav_server import crc16
-from drivers.sim.xsens_server import XsensSession, message
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.sim.imu_model import ImuTruth, Site
+from turncal.drivers.sim.servers import ServerUrls, SimServers
+from turncal.drivers.sim.vectornav_server import crc16
+from turncal.drivers.sim.xsens_server import XsensSession, message
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 SPEED = 100.0

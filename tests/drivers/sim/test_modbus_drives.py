@@ -6,14 +6,19 @@ from contextlib import asynccontextmanager
 
 import pytest
 
-from drivers.modbus_client import ModbusExceptionResponse, ModbusLink, WordOrder
-from drivers.sim.axis import AxisLimits
-from drivers.sim.bench import SimBench
-from drivers.sim.faults import Faults
-from drivers.sim.imu_model import Site
-from drivers.sim.modbus_drives import ALARM_HWTO, ModbusDrives
-from drivers.turntable.base import CommandRejected, DriveFault, TurntableError, TurntableTimeout
-from drivers.turntable.modbus_az import AzDrive, AzModbusTurntable
+from turncal.drivers.modbus_client import ModbusExceptionResponse, ModbusLink, WordOrder
+from turncal.drivers.sim.axis import AxisLimits
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.sim.imu_model import Site
+from turncal.drivers.sim.modbus_drives import ALARM_HWTO, ModbusDrives
+from turncal.drivers.turntable.base import (
+    CommandRejected,
+    DriveFault,
+    TurntableError,
+    TurntableTimeout,
+)
+from turncal.drivers.turntable.modbus_az import AzDrive, AzModbusTurntable
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 CONTINUOUS = AxisLimits(rate_max_deg_s=300.0, accel_max_deg_s2=200.0)

@@ -6,9 +6,14 @@ from collections.abc import Awaitable, Callable
 
 import pytest
 
-from drivers.turntable.acl import AclTurntable
-from drivers.turntable.base import CommandRejected, Turntable, TurntableError, TurntableTimeout
 from tests.drivers.turntable.transcript import Peer, Script, Step
+from turncal.drivers.turntable.acl import AclTurntable
+from turncal.drivers.turntable.base import (
+    CommandRejected,
+    Turntable,
+    TurntableError,
+    TurntableTimeout,
+)
 
 CONNECT: Script = [(b":U:F FLOAT\n", None), (b"*ESR?\n", b"0\n")]
 OK = (b"*ESR?\n", b"0\n")

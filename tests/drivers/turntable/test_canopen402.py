@@ -10,13 +10,13 @@ from collections.abc import Awaitable, Callable
 import can
 import pytest
 
-from drivers.sim.axis import AxisLimits
-from drivers.sim.bench import SimBench
-from drivers.sim.canopen_drives import CanopenDrives
-from drivers.sim.imu_model import Site
-from drivers.turntable.base import DriveFault, Turntable
-from drivers.turntable.canopen402 import Cia402Turntable
 from tests.drivers.sim.test_can_hub import hub_thread
+from turncal.drivers.sim.axis import AxisLimits
+from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.canopen_drives import CanopenDrives
+from turncal.drivers.sim.imu_model import Site
+from turncal.drivers.turntable.base import DriveFault, Turntable
+from turncal.drivers.turntable.canopen402 import Cia402Turntable
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 CONTINUOUS = AxisLimits(rate_max_deg_s=300.0, accel_max_deg_s2=200.0)

@@ -12,15 +12,15 @@ from pymodbus.framer import FramerType
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from drivers.modbus_client import ModbusExceptionResponse, ModbusLink, ModbusTimeout
-from drivers.turntable.base import (
+from turncal.drivers.modbus_client import ModbusExceptionResponse, ModbusLink, ModbusTimeout
+from turncal.drivers.turntable.base import (
     CommandRejected,
     DriveFault,
     Turntable,
     TurntableError,
     TurntableTimeout,
 )
-from drivers.turntable.modbus_az import AzDrive, AzModbusTurntable, AzRegisters
+from turncal.drivers.turntable.modbus_az import AzDrive, AzModbusTurntable, AzRegisters
 
 READY, ALARM, BUSY, IN_POSITION = 1 << 5, 1 << 7, 1 << 8, 1 << 14
 STOP, FREE, ALARM_RESET = 1 << 5, 1 << 6, 1 << 7

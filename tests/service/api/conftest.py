@@ -18,11 +18,11 @@ from typing import Any
 import httpx
 import pytest
 
-from service.access import ROLES, issue_key
-from service.api.app import create_app
-from service.serve import SIM_SERIALS, Service, build_engine, simulated_bench
-from service.station import StationConfig
-from service.store import Store
+from turncal.service.api.app import create_app
+from turncal.service.plans.station_file import StationConfig
+from turncal.service.serve import SIM_SERIALS, Service, build_engine, simulated_bench
+from turncal.service.store import Store
+from turncal.service.store.keys import ROLES, issue_key
 
 SPEED = 200.0  # simulated bench speed-up: fast, and light enough for the drivers' event loop
 PROFILES = ["accel-24", "gyro-quick"]  # the shortest plan that calibrates both triads

@@ -10,12 +10,12 @@ import pytest
 from fastapi.routing import APIRoute
 from typer.testing import CliRunner
 
-from service.access import KEY_PATTERN, Principal, authenticate, new_key
-from service.api.app import ROUTERS
-from service.api.problems import PROBLEM_MEDIA_TYPE
-from service.cli import app as command_line
-from service.store import Store
 from tests.service.api.conftest import LiveService
+from turncal.service.api.app import ROUTERS
+from turncal.service.api.problems import PROBLEM_MEDIA_TYPE
+from turncal.service.cli import app as command_line
+from turncal.service.store import Store
+from turncal.service.store.keys import KEY_PATTERN, Principal, authenticate, new_key
 
 HEALTH = "/api/v1/health"
 ROUTES = sorted(

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from service.serve import SIM_SERIALS
 from tests.service.api.conftest import LiveService
 from tests.service.api.test_auth import assert_problem
+from turncal.service.serve import SIM_SERIALS
 
 SERIAL = SIM_SERIALS[2]
 

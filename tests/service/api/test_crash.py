@@ -22,11 +22,11 @@ from typing import Any
 
 import httpx
 
-from service.access import issue_key
-from service.demo import SimulatorProcess, demo_station
-from service.runner import SlotRequest
-from service.simulated import file_truths
-from service.store import Store
+from turncal.service.sim.demo import SimulatorProcess, demo_station
+from turncal.service.station.runner import SlotRequest
+from turncal.service.station.simulated_bench import file_truths
+from turncal.service.store import Store
+from turncal.service.store.keys import issue_key
 
 SPEED = 50.0
 SERIALS = {1: "0000C001", 2: "0000C002"}
@@ -40,7 +40,7 @@ def serve(
     station: Path, db: Path, where: dict[str, Any]
 ) -> Iterator[tuple[subprocess.Popen[str], dict[str, Any]]]:
     """``turncal serve`` for the station, pointed at the running simulator."""
-    command = [sys.executable, "-m", "service.cli", "serve", "--config", str(station)]
+    command = [sys.executable, "-m", "turncal.service.cli", "serve", "--config", str(station)]
     command += ["--db", str(db), "--port", "0", "--turntable", where["turntable"]]
     for slot, target in where["imu"].items():
         command += ["--imu", f"{slot}={target}"]

@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from service.access import issue_key
-from service.api.app import create_app
-from service.serve import build_engine
-from service.store import Store
 from tests.conftest import sim_station
 from tests.service.api.test_auth import assert_problem
+from turncal.service.api.app import create_app
+from turncal.service.serve import build_engine
+from turncal.service.store import Store
+from turncal.service.store.keys import issue_key
 
 INDEX = "<!doctype html><title>turncal dashboard</title>"
 SCRIPT = "console.log('station view');"
@@ -89,7 +89,7 @@ def test_a_missing_dashboard_is_skipped_with_a_warning(
     store: Store, tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     missing = tmp_path / "no-web"
-    with caplog.at_level(logging.WARNING, logger="service.api.app"):
+    with caplog.at_level(logging.WARNING, logger="turncal.service.api.app"):
         client = client_for(store, tmp_path, missing)
     assert any(str(missing) in record.getMessage() for record in caplog.records)
     assert_problem(client.get("/"), 404)

@@ -26,10 +26,10 @@ from schemathesis.specs.openapi.checks import (
     status_code_conformance,
 )
 
-from service.access import authenticate, issue_key
-from service.api.app import ROUTERS
 from tests.conftest import sim_station
 from tests.service.api.conftest import LiveService, running_service
+from turncal.service.api.app import ROUTERS
+from turncal.service.store.keys import authenticate, issue_key
 
 NEVER_ENDING = "GET /api/v1/events"
 FUZZED = sorted(

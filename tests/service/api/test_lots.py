@@ -6,11 +6,11 @@ from typing import Any
 
 import numpy as np
 
-from service.serve import SIM_SERIALS
-from service.store import Store
-from service.store.reviews import approval
 from tests.service.api.conftest import LiveService
 from tests.service.api.test_auth import assert_problem
+from turncal.service.serve import SIM_SERIALS
+from turncal.service.store import Store
+from turncal.service.store.reviews import approval
 
 SERIAL = SIM_SERIALS[1]
 LOT = "L-COMPLETED"  # the completed_run fixture's lot

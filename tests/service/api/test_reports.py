@@ -8,10 +8,10 @@ from typing import Any
 
 import pytest
 
-from service.reports import MEDIA_TYPES, ReportFormat, report_filename
-from service.simulated_lot import add_simulated_lot
 from tests.service.api.conftest import LiveService
 from tests.service.api.test_auth import assert_problem
+from turncal.service.reports import MEDIA_TYPES, ReportFormat, report_filename
+from turncal.service.sim.lot import add_simulated_lot
 
 FORMATS: tuple[ReportFormat, ...] = ("html", "pdf", "csv")
 

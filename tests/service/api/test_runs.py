@@ -15,8 +15,6 @@ from typing import Any
 
 import httpx
 
-from service.records import WindowRecord
-from service.serve import SIM_SERIALS
 from tests.service.api.conftest import (
     LiveService,
     Message,
@@ -27,6 +25,8 @@ from tests.service.api.conftest import (
     start_body,
 )
 from tests.service.api.test_auth import assert_problem
+from turncal.service.calibration.records import WindowRecord
+from turncal.service.serve import SIM_SERIALS
 
 TRIADS = ("accel", "gyro")
 AXES = "xyz"
@@ -254,7 +254,16 @@ def test_metrics_count_requests_by_route_template(
 
 
 def test_turncal_serve_serves_the_simulated_bench_until_sigterm(tmp_path: Path) -> None:
-    command = [sys.executable, "-m", "service.cli", "serve", "--port", "0", "--speed", "200"]
+    command = [
+        sys.executable,
+        "-m",
+        "turncal.service.cli",
+        "serve",
+        "--port",
+        "0",
+        "--speed",
+        "200",
+    ]
     process = subprocess.Popen(
         [*command, "--db", str(tmp_path / "serve.sqlite")], stdout=subprocess.PIPE, text=True
     )

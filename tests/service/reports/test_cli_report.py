@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from service.cli import app
-from service.simulated_lot import PART, add_simulated_lot
-from service.store import Store
+from turncal.service.cli import app
+from turncal.service.sim.lot import PART, add_simulated_lot
+from turncal.service.store import Store
 
 runner = CliRunner()
 LOT = "L-CLI"

@@ -18,12 +18,17 @@ import numpy as np
 import pytest
 import yaml
 
-from drivers.sim.imu_model import ImuTruth, parameter_truth
-from service.parts import PARTS_DIR
-from service.profiles import load_profile
-from service.records import CalibrationRecord
-from service.reports.lot import MIN_OUTLIER_COUNT, LotReport, LotReportError, build_lot_report
-from service.simulated_lot import (
+from turncal.drivers.sim.imu_model import ImuTruth, parameter_truth
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.plans.parts import PARTS_DIR
+from turncal.service.plans.profiles import load_profile
+from turncal.service.reports.lot import (
+    MIN_OUTLIER_COUNT,
+    LotReport,
+    LotReportError,
+    build_lot_report,
+)
+from turncal.service.sim.lot import (
     PART,
     PROFILES,
     SimulatedUnit,
@@ -31,7 +36,7 @@ from service.simulated_lot import (
     recalibrate,
     simulated_record,
 )
-from service.store import Store
+from turncal.service.store import Store
 
 MG = 9.80665e-3  # m/s^2
 DEG_PER_HOUR = math.pi / 180 / 3600  # rad/s

@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.records import ParameterEstimate
-from service.reports import ReportFormat, report_filename
-from service.reports.render import lot_report
-from service.simulated_lot import PART, SimulatedUnit, add_simulated_lot
-from service.store import Store
+from turncal.service.calibration.records import ParameterEstimate
+from turncal.service.reports import ReportFormat, report_filename
+from turncal.service.reports.render import lot_report
+from turncal.service.sim.lot import PART, SimulatedUnit, add_simulated_lot
+from turncal.service.store import Store
 
 MG = 9.80665e-3  # m/s^2
 DEG_PER_HOUR = math.pi / 180 / 3600  # rad/s

@@ -8,7 +8,7 @@ import statistics
 import numpy as np
 import pytest
 
-from service.reports.statistics import (
+from turncal.service.reports.statistics import (
     MAX_BINS,
     OUTLIER_SCORE,
     capability,

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy.exc import DBAPIError
 
-from service.store import Store, StoreError
 from tests.service.store.test_store import count, raw_sql
+from turncal.service.store import Store, StoreError
 
 
 @pytest.fixture

@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 from sqlalchemy.exc import DBAPIError
 
-from service.store import Store, StoreError
 from tests.service.store.test_store import PROFILES, count, raw_sql, window
+from turncal.service.store import Store, StoreError
 
 SLOTS = [(1, "S1", "L1", "IMU-A"), (2, "S2", "L1", "IMU-A")]
 

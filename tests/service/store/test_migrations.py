@@ -12,9 +12,9 @@ import pytest
 from sqlalchemy import Engine, Table, inspect, text
 from sqlalchemy.engine import URL, Connection
 
-from service.records import CalibrationRecord, WindowRecord
-from service.store import SCHEMA_VERSION, Store, StoreError, migrations, schema
-from service.store.migrations import SchemaVersionError, current_version, upgrade
+from turncal.service.calibration.records import CalibrationRecord, WindowRecord
+from turncal.service.store import SCHEMA_VERSION, Store, StoreError, migrations, schema
+from turncal.service.store.migrations import SchemaVersionError, current_version, upgrade
 
 
 @pytest.fixture

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from sqlalchemy.exc import DBAPIError
 
-from service.records import CalibrationRecord
-from service.store import Store, StoreError
-from service.store.reviews import ReviewAction
 from tests.service.store.test_store import PROFILES, calibration, count, raw_sql
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.store import Store, StoreError
+from turncal.service.store.reviews import ReviewAction
 
 SERIAL = "S1"
 

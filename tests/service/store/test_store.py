@@ -15,9 +15,9 @@ from sqlalchemy import text
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
 
-from service.records import CalibrationRecord, ParameterEstimate, WindowRecord
-from service.store import Store, StoreError, schema
-from service.store import store as store_module
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from turncal.service.store import Store, StoreError, schema
+from turncal.service.store import store as store_module
 
 PROFILES = [{"name": "static-24", "hash": "ab12"}]
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.imu import Imu, ImuError, ImuTimeout
-from drivers.turntable import (
+from turncal.drivers.imu import Imu, ImuError, ImuTimeout
+from turncal.drivers.turntable import (
     AxesReading,
     InterlockFault,
     TableStatus,
@@ -26,17 +26,17 @@ from drivers.turntable import (
     TurntableError,
     TurntableTimeout,
 )
-from service.profiles import Profile, StaticStep, Step
-from service.records import WindowKind, WindowRecord
-from service.store import Store
-from service.streams import SlotStream
-from service.windows import (
+from turncal.service.calibration.records import WindowKind, WindowRecord
+from turncal.service.calibration.windows import (
     SlotKinematics,
     TableTrack,
     WindowHeader,
     WindowQualityError,
     reduce_on_arrivals,
 )
+from turncal.service.plans.profiles import Profile, StaticStep, Step
+from turncal.service.station.streams import SlotStream
+from turncal.service.store import Store
 
 
 class RunAborted(Exception):

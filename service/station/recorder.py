@@ -6,9 +6,9 @@ from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Gauge
 
-from service.events import Event, EventHub
-from service.runner import RunJournal
-from service.store import Store
+from turncal.service.station.events import Event, EventHub
+from turncal.service.station.runner import RunJournal
+from turncal.service.store import Store
 
 
 class EngineJournal(RunJournal):

@@ -13,17 +13,18 @@ import dataclasses
 import re
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from service.profiles import read_yaml_mapping
-from service.records import CalibrationRecord
-from service.solver import AXIS_NAMES, parameter_names
-from service.units import report_scale, report_value
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.calibration.solver import AXIS_NAMES, parameter_names
+from turncal.service.calibration.units import report_scale, report_value
+from turncal.service.plans.profiles import read_yaml_mapping
 
-PARTS_DIR = Path(__file__).resolve().parent.parent / "profiles" / "parts"
+PARTS_DIR = Path(str(files("turncal.profiles.parts")))  # the shipped part limits, package data
 PART_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
 TRIADS = ("accel", "gyro")
 PARAMETER_NAMES = tuple(name for triad in TRIADS for name in parameter_names(triad))

@@ -9,13 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
-from drivers.sim.truth import UnitTruth
-from service import kinematics
-from service.calibrate import TRIADS, triad_rows
-from service.kinematics import mounting_matrix
-from service.station import StationConfig
-from service.store import Store
+from turncal.drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
+from turncal.drivers.sim.truth import UnitTruth
+from turncal.service.calibration import kinematics
+from turncal.service.calibration.calibrate import TRIADS, triad_rows
+from turncal.service.calibration.kinematics import mounting_matrix
+from turncal.service.plans.station_file import StationConfig
+from turncal.service.store import Store
 
 
 def unit_seed(station_seed: int, serial: str) -> int:

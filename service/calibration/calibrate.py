@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.records import CalibrationRecord, ParameterEstimate, WindowRecord
-from service.solver import (
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from turncal.service.calibration.solver import (
     SOLVER_VERSION,
     SolverError,
     TriadSolution,

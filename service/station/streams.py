@@ -8,9 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.imu import SampleBlock
-from service.timing import ClockMap, TimingError, fit_clock
-from service.windows import WindowSamples
+from turncal.drivers.imu import SampleBlock
+from turncal.service.calibration.timing import ClockMap, TimingError, fit_clock
+from turncal.service.calibration.windows import WindowSamples
 
 FloatArray = NDArray[np.float64]
 

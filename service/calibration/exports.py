@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from service.records import CalibrationRecord
-from service.solver import AXIS_NAMES
-from service.units import report_scale, report_value
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.calibration.solver import AXIS_NAMES
+from turncal.service.calibration.units import report_scale, report_value
 
 EXPORT_FORMAT = "turncal-calibration"
 EXPORT_FORMAT_VERSION = 1

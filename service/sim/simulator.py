@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from drivers.sim import SimBench
-from drivers.sim.faults import Faults
-from drivers.sim.fieldbus import FieldbusServers
-from drivers.sim.servers import ImuFormat, ServerUrls, SimServers
-from service.simulated import build_bench
-from service.station import StationConfig, StationConfigError, parse_station
+from turncal.drivers.sim import SimBench
+from turncal.drivers.sim.faults import Faults
+from turncal.drivers.sim.fieldbus import FieldbusServers
+from turncal.drivers.sim.servers import ImuFormat, ServerUrls, SimServers
+from turncal.service.plans.station_file import StationConfig, StationConfigError, parse_station
+from turncal.service.station.simulated_bench import build_bench
 
 
 def sim_serials(station: StationConfig) -> dict[int, str]:

@@ -14,7 +14,7 @@ import secrets
 from dataclasses import dataclass
 from typing import Literal
 
-from service.store import Store
+from turncal.service.store import Store
 
 Role = Literal["station", "technician", "admin"]
 ROLES: tuple[Role, ...] = ("station", "technician", "admin")  # each includes the ones before it

@@ -12,16 +12,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from service.parts import PartError, load_part
-from service.profiles import (
+from turncal.service.plans.parts import PartError, load_part
+from turncal.service.plans.profiles import (
     PROFILE_DIR,
     Profile,
     ProfileError,
     available_profiles,
     load_profile,
 )
-from service.runner import SlotRequest
-from service.station import StationConfig
+from turncal.service.plans.station_file import StationConfig
+from turncal.service.station.runner import SlotRequest
 
 PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 

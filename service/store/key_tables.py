@@ -6,8 +6,8 @@ from typing import Any
 
 from sqlalchemy import insert, select, update
 
-from service.store.base import StoreBase, StoreError
-from service.store.schema import api_keys, audit_log, utc_now
+from turncal.service.store.base import StoreBase, StoreError
+from turncal.service.store.schema import api_keys, audit_log, utc_now
 
 
 class AccessTables(StoreBase):

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from service.calibrate import TRIADS, triad_rows
-from service.records import CalibrationRecord, WindowRecord
-from service.units import report_scale
+from turncal.service.calibration.calibrate import TRIADS, triad_rows
+from turncal.service.calibration.records import CalibrationRecord, WindowRecord
+from turncal.service.calibration.units import report_scale
 
 AXES = ("x", "y", "z")
 REPORT_UNITS = {triad: report_scale(f"{triad}.b.x")[1] for triad in TRIADS}

@@ -18,14 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from drivers.imu import Imu, ImuError
-from drivers.turntable import Turntable
-from service import kinematics
-from service.calibrate import calibration_record
-from service.design import check_plan
-from service.profiles import Profile, predict_step_durations
-from service.records import CalibrationRecord
-from service.sequencer import (
+from turncal.drivers.imu import Imu, ImuError
+from turncal.drivers.turntable import Turntable
+from turncal.service.calibration import kinematics
+from turncal.service.calibration.calibrate import calibration_record
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.calibration.windows import SlotKinematics
+from turncal.service.plans.design import check_plan
+from turncal.service.plans.profiles import Profile, predict_step_durations
+from turncal.service.plans.station_file import StationConfig
+from turncal.service.station.sequencer import (
     Progress,
     RunAborted,
     RunControl,
@@ -34,9 +36,7 @@ from service.sequencer import (
     SlotSetup,
     Timeouts,
 )
-from service.station import StationConfig
-from service.store import Store
-from service.windows import SlotKinematics
+from turncal.service.store import Store
 
 
 class RunError(RuntimeError):

@@ -22,11 +22,16 @@ from typing import Any
 
 from prometheus_client import CollectorRegistry
 
-from drivers.imu import Imu, ImuError
-from drivers.turntable import Turntable
-from service.connections import StationDrivers
-from service.engine_journal import EngineJournal, EngineMetrics
-from service.engine_requests import (
+from turncal.drivers.imu import Imu, ImuError
+from turncal.drivers.turntable import Turntable
+from turncal.service.calibration.records import WindowRecord
+from turncal.service.plans.parts import part_judge
+from turncal.service.plans.profiles import Profile, predict_step_durations
+from turncal.service.plans.station_file import StationConfig
+from turncal.service.station.connections import StationDrivers
+from turncal.service.station.events import Event, EventHub
+from turncal.service.station.recorder import EngineJournal, EngineMetrics
+from turncal.service.station.requests import (
     EngineError,
     IdempotencyConflict,
     InvalidState,
@@ -38,12 +43,8 @@ from service.engine_requests import (
     check_slots,
     load_profiles,
 )
-from service.events import Event, EventHub
-from service.parts import part_judge
-from service.profiles import Profile, predict_step_durations
-from service.records import WindowRecord
-from service.run_view import LiveRun, run_calibrations, run_view
-from service.runner import (
+from turncal.service.station.run_view import LiveRun, run_calibrations, run_view
+from turncal.service.station.runner import (
     RunError,
     RunJournal,
     SlotRequest,
@@ -51,12 +52,11 @@ from service.runner import (
     plan_step_timeouts,
     register_run,
 )
-from service.sequencer import Progress, RunControl, RunHooks
-from service.station import StationConfig
-from service.store import Store
-from service.store.schema import utc_now
-from service.store.store import ACTIVE_STATUSES
-from service.table_access import AXES, TableAccess, TableUnavailable
+from turncal.service.station.sequencer import Progress, RunControl, RunHooks
+from turncal.service.station.table_hold import AXES, TableAccess, TableUnavailable
+from turncal.service.store import Store
+from turncal.service.store.schema import utc_now
+from turncal.service.store.store import ACTIVE_STATUSES
 
 __all__ = [
     "EngineError",

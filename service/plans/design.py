@@ -13,17 +13,23 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from service import kinematics
-from service.kinematics import Geometry
-from service.profiles import Profile, RateStep, StaticStep, check_limits, predict_step_durations
-from service.solver import (
+from turncal.service.calibration import kinematics
+from turncal.service.calibration.kinematics import Geometry
+from turncal.service.calibration.solver import (
     design_condition,
     design_matrix,
     parameter_covariance,
     parameter_names,
 )
-from service.station import StationConfig
-from service.units import report_scale
+from turncal.service.calibration.units import report_scale
+from turncal.service.plans.profiles import (
+    Profile,
+    RateStep,
+    StaticStep,
+    check_limits,
+    predict_step_durations,
+)
+from turncal.service.plans.station_file import StationConfig
 
 FloatArray = NDArray[np.float64]
 G_STANDARD = 9.80665

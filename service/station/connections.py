@@ -14,18 +14,23 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
-from drivers.imu import Imu
-from drivers.imu.can_imu import CanImu
-from drivers.imu.vectornav import VectorNavImu
-from drivers.imu.xsens import XsensImu
-from drivers.link import SerialSettings
-from drivers.sim import SimBench
-from drivers.turntable import Turntable
-from drivers.turntable.acl import AclTurntable
-from drivers.turntable.canopen402 import Cia402Turntable
-from drivers.turntable.modbus_az import AzDrive, AzModbusTurntable
-from service.simulated import build_bench
-from service.station import SerialLine, StationConfig, TurntableConfig, parse_station
+from turncal.drivers.imu import Imu
+from turncal.drivers.imu.can_imu import CanImu
+from turncal.drivers.imu.vectornav import VectorNavImu
+from turncal.drivers.imu.xsens import XsensImu
+from turncal.drivers.link import SerialSettings
+from turncal.drivers.sim import SimBench
+from turncal.drivers.turntable import Turntable
+from turncal.drivers.turntable.acl import AclTurntable
+from turncal.drivers.turntable.canopen402 import Cia402Turntable
+from turncal.drivers.turntable.modbus_az import AzDrive, AzModbusTurntable
+from turncal.service.plans.station_file import (
+    SerialLine,
+    StationConfig,
+    TurntableConfig,
+    parse_station,
+)
+from turncal.service.station.simulated_bench import build_bench
 
 TURNTABLE_DRIVERS = ("acl", "modbus-az", "canopen-402", "sim")
 IMU_FORMATS = ("xsens", "vectornav", "can-dbc", "sim")

@@ -12,16 +12,17 @@ import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from drivers.turntable.base import AXES
-from service.station import AxisLimits, TableLimits
+from turncal.drivers.turntable.base import AXES
+from turncal.service.plans.station_file import AxisLimits, TableLimits
 
-PROFILE_DIR = Path(__file__).resolve().parent.parent / "profiles"
+PROFILE_DIR = Path(str(files("turncal.profiles")))  # the shipped profiles, package data
 MAX_GENERATED = 10_000  # most steps one generator may produce (guards against typos)
 
 Vector3 = tuple[float, float, float]

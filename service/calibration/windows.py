@@ -11,10 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from service import kinematics
-from service.kinematics import Geometry
-from service.records import Vector3, WindowKind, WindowRecord
-from service.timing import (
+from turncal.service.calibration import kinematics
+from turncal.service.calibration.kinematics import Geometry
+from turncal.service.calibration.records import Vector3, WindowKind, WindowRecord
+from turncal.service.calibration.timing import (
     COARSE_SAMPLES,
     ClockMap,
     TimeBase,

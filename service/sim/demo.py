@@ -20,15 +20,15 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from drivers.sim.servers import ImuFormat
-from service.connections import apply_overrides, build_drivers
-from service.parts import part_judge
-from service.profiles import load_profile
-from service.runner import RunError, RunResult, SlotRequest, execute_run
-from service.sequencer import Progress
-from service.simulated import file_truths
-from service.station import load_station
-from service.store import Store
+from turncal.drivers.sim.servers import ImuFormat
+from turncal.service.plans.parts import part_judge
+from turncal.service.plans.profiles import load_profile
+from turncal.service.plans.station_file import load_station
+from turncal.service.station.connections import apply_overrides, build_drivers
+from turncal.service.station.runner import RunError, RunResult, SlotRequest, execute_run
+from turncal.service.station.sequencer import Progress
+from turncal.service.station.simulated_bench import file_truths
+from turncal.service.store import Store
 
 DEMO_PROFILES = ("paper-accel-72", "paper-gyro-21")
 DEMO_FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
@@ -78,7 +78,14 @@ class SimulatorProcess:
     """``turncal sim`` as a child process; ``where`` is what it printed first."""
 
     def __init__(self, station_file: Path, truth_file: Path) -> None:
-        command = [sys.executable, "-m", "service.cli", "sim", "--config", str(station_file)]
+        command = [
+            sys.executable,
+            "-m",
+            "turncal.service.cli",
+            "sim",
+            "--config",
+            str(station_file),
+        ]
         self.truth_file = truth_file
         self.process = subprocess.Popen(
             [*command, "--truth", str(truth_file)], stdout=subprocess.PIPE, text=True

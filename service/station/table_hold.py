@@ -14,8 +14,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from drivers.turntable import AxesReading, TableStatus, Turntable, TurntableError
-from service.store.schema import utc_now
+from turncal.drivers.turntable import AxesReading, TableStatus, Turntable, TurntableError
+from turncal.service.store.schema import utc_now
 
 AXES = ("outer", "middle", "inner")
 IDLE_POLL_S = 0.5

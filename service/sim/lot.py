@@ -17,14 +17,14 @@ from functools import cache
 
 import numpy as np
 
-from drivers.sim.imu_model import ImuTruth, parameter_truth
-from service.parts import PARAMETER_NAMES, TRIADS, PartLimits, load_part
-from service.profiles import Profile, load_profile
-from service.records import CalibrationRecord, ParameterEstimate
-from service.runner import combined_hash
-from service.solver import SOLVER_VERSION
-from service.store import Store
-from service.units import report_scale
+from turncal.drivers.sim.imu_model import ImuTruth, parameter_truth
+from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
+from turncal.service.calibration.solver import SOLVER_VERSION
+from turncal.service.calibration.units import report_scale
+from turncal.service.plans.parts import PARAMETER_NAMES, TRIADS, PartLimits, load_part
+from turncal.service.plans.profiles import Profile, load_profile
+from turncal.service.station.runner import combined_hash
+from turncal.service.store import Store
 
 PART = "SIM-IMU"
 PROFILES = ("accel-24", "gyro-quick")

@@ -12,10 +12,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from service.profiles import Profile
-from service.records import CalibrationRecord
-from service.sequencer import Progress, RunControl
-from service.store import Store
+from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.plans.profiles import Profile
+from turncal.service.station.sequencer import Progress, RunControl
+from turncal.service.store import Store
 
 
 @dataclass

@@ -1,0 +1,1 @@
+"""The example CAN IMU's DBC file: package data."""

@@ -1,0 +1,1 @@
+"""The shipped CiA 402 drive EDS file: package data."""

@@ -1,0 +1,1 @@
+"""Shipped part limits (``<PART>.yaml``): package data."""

@@ -1,0 +1,1 @@
+"""Example station files (``*.toml``), parsed by the tests: package data."""

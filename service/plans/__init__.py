@@ -1,0 +1,1 @@
+"""What a run is asked to do: the station file, motion profiles, the plan check, part limits."""

@@ -1,0 +1,1 @@
+"""Entry points of the simulated bench: ``turncal sim``, ``turncal demo``, a simulated lot."""

@@ -1,0 +1,1 @@
+"""The technician dashboard's static files (HTML, ES modules, CSS): package data."""

@@ -3,7 +3,7 @@ VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
 
-.PHONY: demo test typecheck bench clean debian-packages
+.PHONY: demo test check lint typecheck bench clean debian-packages
 
 $(BIN)/turncal: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,10 +33,17 @@ typecheck: $(BIN)/turncal
 	@for folder in service drivers; do ln -sfn ../../../$$folder build/typecheck/turncal/$$folder; done
 	$(BIN)/mypy
 
-test: $(BIN)/turncal debian-packages typecheck
+lint: $(BIN)/turncal
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+# Both test tiers, the wheel test among them.
+test: $(BIN)/turncal debian-packages lint typecheck
 	$(BIN)/pytest
+
+# The fast tier only: unit and transcript tests, no processes, no browser.
+check: $(BIN)/turncal lint typecheck
+	$(BIN)/pytest -m "not system"
 
 bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_demo.py

@@ -1,10 +1,10 @@
 # The turncal station service; the database lives on the named volume turncal-data.
 #   docker compose -f docker/compose.yaml up --build
-# With no --config the service starts the simulated bench, so this gives a working
+# The image's command serves the simulated bench (--sim), so this gives a working
 # station to try the API on. API keys (printed once):
 #   docker compose -f docker/compose.yaml exec turncal \
 #     turncal keys create --role station --db /data/turncal.sqlite
-# A real station: mount its TOML file and pass --config, e.g.
+# A real station: mount its TOML file and pass --config instead of --sim, e.g.
 #     volumes:
 #       - turncal-data:/data
 #       - ./station.toml:/etc/turncal/station.toml:ro

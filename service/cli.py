@@ -1,4 +1,4 @@
-"""``turncal``: the command line (contract in DESIGN.md section 8)."""
+"""``turncal``: the command line (contract in docs/design.md section 8)."""
 
 from __future__ import annotations
 
@@ -19,9 +19,16 @@ from sqlalchemy.engine import make_url
 
 from turncal.service.calibration.solver import SolverError
 from turncal.service.calibration.units import drift_in_report_units, report_scale, report_value
-from turncal.service.plans.design import NoiseSpec, NoiseSpecError, check_plan
-from turncal.service.plans.parts import load_part, part_judge
-from turncal.service.plans.profiles import ProfileError, load_profile
+from turncal.service.plans.design import (
+    NoiseSpec,
+    NoiseSpecError,
+    PlanRefused,
+    accept_plan,
+    check_plan,
+)
+from turncal.service.plans.parts import PartError
+from turncal.service.plans.profiles import ProfileError
+from turncal.service.plans.search_path import SearchPath, load_profile
 from turncal.service.plans.station_file import (
     StationConfig,
     StationConfigError,
@@ -33,10 +40,12 @@ from turncal.service.sim.demo import run_demo
 from turncal.service.sim.simulator import serve_simulator
 from turncal.service.station import sequencer
 from turncal.service.station.connections import DriverConfigError, apply_overrides, build_drivers
-from turncal.service.station.runner import RunError, RunResult, SlotRequest, execute_run, solve_run
+from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run, solve_run
+from turncal.service.station.sequencer import RunHooks
 from turncal.service.station.simulated_bench import bench_truths
 from turncal.service.store import Store, StoreError
 from turncal.service.store.keys import Role, issue_key
+from turncal.service.store.runs import SlotRequest
 
 app = typer.Typer(help="Turntable automation and data acquisition for MEMS IMU calibration.")
 profile_app = typer.Typer(help="Motion profiles.")
@@ -47,6 +56,8 @@ errors = Console(stderr=True)
 KNOWN_ERRORS = (
     StationConfigError,
     ProfileError,
+    PartError,
+    PlanRefused,
     StoreError,
     RunError,
     SolverError,
@@ -151,6 +162,32 @@ def print_units(result: RunResult, truths: dict[int, dict[str, float]] | None) -
         )
 
 
+def result_json(
+    result: RunResult, truths: dict[int, dict[str, float]] | None = None
+) -> dict[str, Any]:
+    """The ``--json`` result format of docs/design.md section 8."""
+    units = []
+    for slot, record in sorted(result.calibrations.items()):
+        params: dict[str, dict[str, float]] = {}
+        for name, value in record.params.items():
+            entry = {"estimate": value.estimate, "sigma": value.sigma}
+            if truths is not None and slot in truths:
+                entry["true"] = truths[slot][name]
+            params[name] = entry
+        units.append(
+            {
+                "slot": slot,
+                "serial": record.serial,
+                "lot": result.lots.get(slot, ""),
+                "version": record.version,
+                "params": params,
+                "residual_rms": record.residual_rms,
+                "condition": record.condition,
+            }
+        )
+    return {"run_id": result.run_id, "units": units, "wall_s": result.wall_s}
+
+
 def write_json(path: Path | None, payload: dict[str, Any]) -> None:
     if path is not None:
         path.write_text(json.dumps(payload, indent=2), encoding="utf-8")
@@ -191,7 +228,7 @@ def demo(
             f"wall time {result.wall_s:.1f} s "
             f"for {result.dwell_s:.0f} s of windows ({result.samples} samples)"
         )
-        write_json(json_out, result.as_json(truths) | {"wall_s": result.wall_s})
+        write_json(json_out, result_json(result, truths))
         for lot in sorted(set(result.lots.values())):
             where = f" --db {db}" if db else ""
             command = f"turncal report --lot {lot} --format pdf{where}"
@@ -212,7 +249,7 @@ def profile_check(
 
     def body() -> None:
         station = load_station(config) if config else default_sim_station()
-        plan = [load_profile(name) for name in profiles]
+        plan = [load_profile(name, SearchPath.of(station)) for name in profiles]
         check = check_plan(plan, station, NoiseSpec.parse(imu_noise))
         for triad, design in check.triads.items():
             if design is None:
@@ -271,29 +308,20 @@ def run(
     def body() -> None:
         serials = parse_serials(serial)
         station = apply_overrides(station_for(config, serials), turntable, imu or [])
-        plan = [load_profile(name) for name in profile]
+        search = SearchPath.of(station)
+        plan = accept_plan([load_profile(name, search) for name in profile], station)
         if part:
-            load_part(part)  # an unknown or invalid part file is refused before anything moves
+            search.part(part)  # an unknown or invalid part file is refused before anything moves
         requests = [SlotRequest(slot, s, lot, part) for slot, s in sorted(serials.items())]
         drivers = build_drivers(station, serials)
         with opened_store(db) as (store, raw_dir), progress_bar() as progress:
-            result = asyncio.run(
-                execute_run(
-                    station,
-                    store,
-                    drivers.turntable,
-                    drivers.imus,
-                    requests,
-                    plan,
-                    raw_dir=raw_dir,
-                    on_progress=progress_printer(progress),
-                    judge=part_judge() if part else None,
-                )
-            )
+            context = RunContext(station, drivers, store, raw_dir, search.judge if part else None)
+            hooks = RunHooks(progress=progress_printer(progress))
+            result = asyncio.run(execute_run(context, requests, plan, hooks))
             bench = drivers.bench
             truths = None if bench is None else bench_truths(bench, store, result.run_id)
         print_units(result, truths)
-        write_json(json_out, result.as_json(truths))
+        write_json(json_out, result_json(result, truths))
 
     guarded(body)
 

@@ -26,8 +26,8 @@ from turncal.service.sim.demo import SimulatorProcess, demo_station
 from turncal.service.sim.simulator import sim_serials
 from turncal.service.station.connections import apply_overrides, build_drivers
 from turncal.service.station.engine import RunEngine
-from turncal.service.station.runner import SlotRequest
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 SIM_SERIALS = {1: "0000A001", 2: "0000A002"}  # fixed, so that the README's example can name them
 DEFAULT_SIM_SPEED = 100.0
@@ -57,11 +57,10 @@ def build_engine(
     station: StationConfig,
     store: Store,
     raw_dir: Path | None = None,
-    parts_dir: Path | None = None,
 ) -> RunEngine:
     """The engine owning drivers for every slot of the station (not yet opened)."""
     drivers = build_drivers(station, sim_serials(station))
-    return RunEngine(station, store, drivers, raw_dir=raw_dir, parts_dir=parts_dir)
+    return RunEngine(station, store, drivers, raw_dir=raw_dir)
 
 
 def base_url(server: uvicorn.Server) -> str:

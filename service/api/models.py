@@ -11,7 +11,6 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from turncal.service.store.keys import Role
-from turncal.service.store.store import RunStatus
 
 SERIAL_PATTERN = r"^[0-9A-Za-z_-]{1,32}$"
 ROW_ID_MAX = 2**63 - 1  # ids and versions are 64-bit database integers
@@ -77,22 +76,6 @@ class NewKey(Body):
 # -- responses -----------------------------------------------------------------
 
 
-class ProfileRef(BaseModel):
-    name: str
-    hash: str
-
-
-class RunProgress(BaseModel):
-    """Where a run is: step (1-based) of steps, fraction of the current window and of the run."""
-
-    step: int
-    steps: int
-    profile: str | None
-    phase: str | None
-    window_fraction: float
-    fraction: float
-
-
 class LimitFailure(BaseModel):
     """A pass/fail check the calibration failed; value and limits in ``unit`` (report units)."""
 
@@ -102,40 +85,6 @@ class LimitFailure(BaseModel):
     high: float | None
     unit: str
     message: str
-
-
-class SlotVerdict(BaseModel):
-    version: int
-    passed: bool | None
-    failures: list[LimitFailure]
-
-
-class SlotView(BaseModel):
-    slot: int
-    serial: str
-    lot: str
-    part: str
-    status: Literal["pending", "running", "completed", "failed"]
-    reason: str | None
-    windows: int
-    calibration: SlotVerdict | None
-
-
-class RunView(BaseModel):
-    id: int
-    station: str
-    status: RunStatus
-    reason: str | None
-    created_at: str
-    started_at: str | None
-    ended_at: str | None
-    created_by: str | None = Field(description="Key name of who started it (null: the CLI).")
-    lot: str
-    part: str
-    profiles: list[ProfileRef]
-    progress: RunProgress
-    eta_s: float | None = Field(description="Seconds until the run ends, when known.")
-    slots: list[SlotView]
 
 
 class WindowView(BaseModel):

@@ -25,6 +25,7 @@ from turncal.service.station.engine import (
     UnknownRun,
 )
 from turncal.service.store import StoreError
+from turncal.service.store.lifecycle import TransitionRefused
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_TYPE_ROOT = "/problems/"  # relative URI references, resolved against the service
@@ -151,6 +152,13 @@ def install_problem_handlers(app: FastAPI) -> None:
         assert isinstance(error, StoreError)
         return await on_problem(request, store_problem(error))
 
+    async def on_transition(request: Request, error: Exception) -> JSONResponse:
+        assert isinstance(error, TransitionRefused)
+        problem = ApiProblem(
+            409, "invalid-state", str(error), run_id=error.run_id, run_status=error.current
+        )
+        return await on_problem(request, problem)
+
     async def on_http(request: Request, error: Exception) -> JSONResponse:
         assert isinstance(error, HTTPException)
         headers = dict(error.headers) if error.headers else None
@@ -169,6 +177,7 @@ def install_problem_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ApiProblem, on_problem)
     app.add_exception_handler(EngineError, on_engine)
     app.add_exception_handler(StoreError, on_store)
+    app.add_exception_handler(TransitionRefused, on_transition)
     app.add_exception_handler(HTTPException, on_http)
     app.add_exception_handler(RequestValidationError, on_validation)
     app.add_exception_handler(Exception, on_failure)

@@ -1,5 +1,8 @@
 """Check a plan before anything moves: predicted design matrices, rank, condition, sigmas.
 
+``check_plan`` reports (``turncal profile check``); ``accept_plan`` is the one
+check every run passes, and its ``CheckedPlan`` travels with the run.
+
 Rows come from the kinematics of the planned steps (never from nominal
 numbers); predicted window noise is ``density / sqrt(dwell)`` from the IMU's
 noise spec. Report units: accel bias mg, gyro bias deg/h, K ppm (diagonal), mrad (off-diagonal).
@@ -27,9 +30,10 @@ from turncal.service.plans.profiles import (
     RateStep,
     StaticStep,
     check_limits,
+    combined_hash,
     predict_step_durations,
 )
-from turncal.service.plans.station_file import StationConfig
+from turncal.service.plans.station_file import StationConfig, g_local
 
 FloatArray = NDArray[np.float64]
 G_STANDARD = 9.80665
@@ -104,9 +108,7 @@ def _references(profiles: Sequence[Profile], station: StationConfig) -> tuple[li
     """Rows for the accel and the gyro triads, in SI units."""
     table = station.turntable
     geometry = Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2]))
-    g = station.site.g_local or kinematics.normal_gravity(
-        station.site.latitude_deg, station.site.height_m
-    )
+    g = g_local(station.site)
     earth = kinematics.earth_rate_local(station.site.latitude_deg)
     accel_limit = min(axis.accel_max_deg_s2 for axis in table.limits.axes())
     accel_rows: list[Row] = []
@@ -171,3 +173,45 @@ def check_plan(
     durations = [sum(predict_step_durations(p, station.turntable.limits)) for p in profiles]
     dwell = sum(step.dwell_s for p in profiles for step in p.steps)
     return PlanCheck(triads, float(sum(durations)), float(dwell), errors)
+
+
+class PlanRefused(ValueError):
+    """A plan that must not run; the message lists every reason."""
+
+
+@dataclass(frozen=True)
+class CheckedPlan:
+    """Profiles that passed the plan check on a station, with each step's predicted time.
+
+    ``step_durations_s[p][s]`` is the predicted motion-and-dwell time (s) of
+    step ``s`` of profile ``p``; it bounds that step's motion and weighs progress.
+    """
+
+    profiles: tuple[Profile, ...]
+    step_durations_s: tuple[tuple[float, ...], ...]
+    check: PlanCheck
+
+    @property
+    def steps(self) -> int:
+        """Steps over all profiles."""
+        return sum(len(profile.steps) for profile in self.profiles)
+
+    @property
+    def predicted_s(self) -> list[float]:
+        """Every step's predicted time (s), in run order."""
+        return [duration for durations in self.step_durations_s for duration in durations]
+
+    @property
+    def profile_hash(self) -> str:
+        return combined_hash(self.profiles)
+
+
+def accept_plan(profiles: Sequence[Profile], station: StationConfig) -> CheckedPlan:
+    """The plan, checked once for a run: limits, rank, and windows for both triads."""
+    check = check_plan(profiles, station)
+    missing = [f"{triad}: no windows in the plan" for triad, d in check.triads.items() if d is None]
+    if check.errors or missing:
+        raise PlanRefused("plan refused: " + "; ".join(check.errors + missing))
+    limits = station.turntable.limits
+    durations = tuple(tuple(predict_step_durations(p, limits)) for p in profiles)
+    return CheckedPlan(tuple(profiles), durations, check)

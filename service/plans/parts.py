@@ -1,7 +1,7 @@
-"""Pass/fail limits of a part number, read from ``profiles/parts/<PART>.yaml``.
+"""Pass/fail limits of a part number, read from a ``<PART>.yaml`` limits file.
 
 Every limit is in report units (accel bias mg, gyro bias deg/h, K ppm on the
-diagonal and mrad off it; see service/units.py) and is inclusive. A group key
+diagonal and mrad off it; see calibration/units.py) and is inclusive. A group key
 (``accel.b``, ``gyro.K.diag``, ``gyro.K.off``, ...) applies to the parameters it
 names; an exact parameter name overrides its group. Errors are one line naming
 the file, the field and the value.
@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from importlib.resources import files
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
 
@@ -24,7 +22,6 @@ from turncal.service.calibration.solver import AXIS_NAMES, parameter_names
 from turncal.service.calibration.units import report_scale, report_value
 from turncal.service.plans.profiles import read_yaml_mapping
 
-PARTS_DIR = Path(str(files("turncal.profiles.parts")))  # the shipped part limits, package data
 PART_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
 TRIADS = ("accel", "gyro")
 PARAMETER_NAMES = tuple(name for triad in TRIADS for name in parameter_names(triad))
@@ -226,33 +223,14 @@ def _first_error(error: ValidationError) -> str:
     return f"{where}: {first['msg'].removeprefix('Value error, ')}{shown}{extra}"
 
 
-def part_judge(
-    parts_dir: Path | None = None,
-) -> Callable[[CalibrationRecord, str], CalibrationRecord]:
-    """(record, part) -> the record judged against that part's limits file in ``parts_dir``."""
-
-    def judge(record: CalibrationRecord, part: str) -> CalibrationRecord:
-        return load_part(part, parts_dir).judge(record)
-
-    return judge
-
-
-def known_parts(parts_dir: Path | None = None) -> list[str]:
-    """Part numbers with a limits file in ``parts_dir`` (default ``PARTS_DIR``), sorted."""
-    folder = PARTS_DIR if parts_dir is None else parts_dir
-    stems = (path.stem for path in folder.glob("*.yaml"))
-    return sorted(stem for stem in stems if re.fullmatch(PART_PATTERN, stem))
-
-
-def load_part(part: str, parts_dir: Path | None = None) -> PartLimits:
-    """Read and validate ``<parts_dir>/<part>.yaml``; PartError if unknown or invalid."""
-    folder = PARTS_DIR if parts_dir is None else parts_dir
+def check_part_name(part: str) -> None:
+    """PartError unless ``part`` can name a limits file."""
     if not re.fullmatch(PART_PATTERN, part):
         raise PartError(f"part {part!r}: must match {PART_PATTERN}")
-    path = folder / f"{part}.yaml"
-    if not path.is_file():
-        known = ", ".join(known_parts(folder)) or "none"
-        raise PartError(f"{path}: unknown part {part!r} (no such file); known parts: {known}")
+
+
+def load_part_file(path: Path, part: str) -> PartLimits:
+    """Read and validate the limits file of ``part``; PartError naming the file if invalid."""
     data = read_yaml_mapping(path, PartError)
     try:
         spec = _PartFile.model_validate(data)

@@ -12,7 +12,6 @@ import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
-from importlib.resources import files
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -22,7 +21,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from turncal.drivers.turntable.base import AXES
 from turncal.service.plans.station_file import AxisLimits, TableLimits
 
-PROFILE_DIR = Path(str(files("turncal.profiles")))  # the shipped profiles, package data
 MAX_GENERATED = 10_000  # most steps one generator may produce (guards against typos)
 
 Vector3 = tuple[float, float, float]
@@ -71,6 +69,11 @@ class Profile:
         ]
         text = json.dumps(rows, sort_keys=True, separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def combined_hash(profiles: Sequence[Profile]) -> str:
+    """One SHA-256 over a run's profiles, in order (the ``profile_hash`` of its calibrations)."""
+    return hashlib.sha256("".join(p.hash for p in profiles).encode()).hexdigest()
 
 
 # --- file schema ---------------------------------------------------------------------------
@@ -242,20 +245,8 @@ def parse_profile(data: Mapping[str, object], source: str = "profile") -> Profil
     return Profile(spec.name, spec.description, steps)
 
 
-def available_profiles() -> list[str]:
-    """Names of the profiles in ``PROFILE_DIR``."""
-    return sorted(path.stem for path in PROFILE_DIR.glob("*.yaml"))
-
-
-def load_profile(name_or_path: str | Path) -> Profile:
-    """Load a profile from a ``.yaml`` path, or by bare name from ``PROFILE_DIR``."""
-    text = str(name_or_path)
-    is_path = isinstance(name_or_path, Path) or text.endswith((".yaml", ".yml")) or "/" in text
-    path = Path(text) if is_path else PROFILE_DIR / f"{text}.yaml"
-    if not is_path and not path.is_file():
-        raise ProfileError(
-            f"unknown profile {text!r}; available: {', '.join(available_profiles())}"
-        )
+def load_profile_file(path: Path) -> Profile:
+    """Read and validate one profile file; ProfileError naming the file if invalid."""
     return parse_profile(read_yaml_mapping(path, ProfileError), str(path))
 
 

@@ -10,7 +10,11 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from turncal.service.calibration import kinematics
+from turncal.service.calibration.windows import SlotKinematics
 
 Triple = Annotated[list[float], Field(min_length=3, max_length=3)]
 
@@ -158,6 +162,16 @@ class SolverConfig(_Strict):
     bias_drift: bool = True
 
 
+class FoldersConfig(_Strict):
+    """A station's own profiles and part limits, searched before the shipped ones.
+
+    Relative paths are relative to the station file.
+    """
+
+    profiles: list[str] = Field(default_factory=list)
+    parts: list[str] = Field(default_factory=list)
+
+
 class SimConfig(_Strict):
     """Settings of the simulated bench (used when a driver or format is ``sim``)."""
 
@@ -172,6 +186,7 @@ class StationConfig(_Strict):
     slot: list[SlotConfig] = Field(default_factory=list)
     store: StoreConfig = StoreConfig()
     solver: SolverConfig = SolverConfig()
+    folders: FoldersConfig = FoldersConfig()
     sim: SimConfig = SimConfig()
 
     @model_validator(mode="after")
@@ -215,6 +230,15 @@ def load_station(path: str | Path) -> StationConfig:
         raise StationConfigError(f"station file {path} does not exist") from None
     except tomllib.TOMLDecodeError as error:
         raise StationConfigError(f"{path}: not valid TOML: {error}") from None
+    folders = data.get("folders")
+    if isinstance(folders, dict):
+        for key in ("profiles", "parts"):
+            named = folders.get(key)
+            if isinstance(named, list):
+                folders[key] = [
+                    str(path.resolve().parent / entry) if isinstance(entry, str) else entry
+                    for entry in named
+                ]
     return parse_station(data, str(path))
 
 
@@ -227,4 +251,25 @@ def default_sim_station(slots: int = 2) -> StationConfig:
             "turntable": {"driver": "sim"},
             "slot": [{"id": i, "format": "sim", "rate_hz": 100.0} for i in range(1, slots + 1)],
         }
+    )
+
+
+def g_local(site: Site) -> float:
+    """The station's gravity (m/s^2): the measured value, else WGS-84 normal gravity."""
+    return site.g_local or kinematics.normal_gravity(site.latitude_deg, site.height_m)
+
+
+def slot_kinematics(station: StationConfig, slot_id: int) -> SlotKinematics:
+    """References of one slot from the station's site, geometry, mounting and lever arm."""
+    site = station.site
+    table = station.turntable
+    slot = station.slot_by_id(slot_id)
+    signs = (table.signs[0], table.signs[1], table.signs[2])
+    zeros = (table.zero_offset_deg[0], table.zero_offset_deg[1], table.zero_offset_deg[2])
+    return SlotKinematics(
+        geometry=kinematics.Geometry(table.geometry, signs, zeros),
+        g_local=g_local(site),
+        earth_rate_n=kinematics.earth_rate_local(site.latitude_deg),
+        mounting=kinematics.mounting_matrix(slot.mounting_deg),
+        lever_arm_m=np.asarray(slot.lever_arm_m, dtype=float),
     )

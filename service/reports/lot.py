@@ -15,12 +15,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
 
 import numpy as np
 
 from turncal.service.calibration.units import report_scale
-from turncal.service.plans.parts import PARAMETER_NAMES, PartError, PartLimits, load_part
+from turncal.service.plans.parts import PARAMETER_NAMES, PartError, PartLimits
+from turncal.service.plans.search_path import SearchPath
 from turncal.service.reports.members import (
     STATUSES,
     ReportedCalibration,
@@ -121,9 +121,9 @@ def failure_reason(check: str) -> str:
     return f"{subject} {what} above maximum"
 
 
-def _limits(part: str, parts_dir: Path | None) -> tuple[PartLimits | None, str]:
+def _limits(part: str, search: SearchPath | None) -> tuple[PartLimits | None, str]:
     try:
-        limits = load_part(part, parts_dir)
+        limits = (search or SearchPath.of()).part(part)
     except PartError as error:
         return None, f"no limits for part {part}: capability is not computed ({error})"
     return limits, f"{part} limits version {limits.limits_version}"
@@ -133,7 +133,7 @@ def build_lot_report(
     store: Store,
     lot: str,
     include_superseded: bool = False,
-    parts_dir: Path | None = None,
+    search: SearchPath | None = None,
 ) -> LotReport:
     """The report of ``lot``; LotReportError if it is unknown or uncalibrated, MixedPartsError
     if it mixes part numbers."""
@@ -160,7 +160,7 @@ def build_lot_report(
             f"lot {lot!r}: every calibration of its {len(lines)} units was revoked: "
             "nothing to report"
         )
-    limits, limits_note = _limits(parts[0], parts_dir)
+    limits, limits_note = _limits(parts[0], search)
     included = sorted(included, key=lambda entry: (entry.record.created_at, entry.record.id or 0))
     parameters = _parameters(included, limits)
     failed = [

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 
+from turncal.service.plans.search_path import SearchPath
 from turncal.service.reports import ReportFormat
 from turncal.service.reports.csv_report import render_csv
 from turncal.service.reports.html_report import render_html
@@ -24,7 +24,7 @@ def lot_report(
     lot: str,
     report_format: ReportFormat,
     include_superseded: bool = False,
-    parts_dir: Path | None = None,
+    search: SearchPath | None = None,
 ) -> bytes:
     """The lot's report in ``report_format``; LotReportError when there is nothing to report."""
-    return RENDERERS[report_format](build_lot_report(store, lot, include_superseded, parts_dir))
+    return RENDERERS[report_format](build_lot_report(store, lot, include_superseded, search))

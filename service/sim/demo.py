@@ -21,14 +21,15 @@ from pathlib import Path
 from typing import Any
 
 from turncal.drivers.sim.servers import ImuFormat
-from turncal.service.plans.parts import part_judge
-from turncal.service.plans.profiles import load_profile
+from turncal.service.plans.design import accept_plan
+from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import load_station
 from turncal.service.station.connections import apply_overrides, build_drivers
-from turncal.service.station.runner import RunError, RunResult, SlotRequest, execute_run
-from turncal.service.station.sequencer import Progress
+from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
+from turncal.service.station.sequencer import Progress, RunHooks
 from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 DEMO_PROFILES = ("paper-accel-72", "paper-gyro-21")
 DEMO_FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
@@ -131,19 +132,13 @@ async def run_demo(
             where = simulator.where
             imus = [f"{slot}={target}" for slot, target in where["imu"].items()]
             station = apply_overrides(station, where["turntable"], imus)
-            drivers = build_drivers(station, serials)
-            started = time.monotonic()
-            result = await execute_run(
-                station,
-                store,
-                drivers.turntable,
-                drivers.imus,
-                requests,
-                [load_profile(name) for name in profiles],
-                raw_dir=raw_dir,
-                on_progress=on_progress,
-                judge=part_judge(),
+            search = SearchPath.of(station)
+            plan = accept_plan([search.profile(name) for name in profiles], station)
+            context = RunContext(
+                station, build_drivers(station, serials), store, raw_dir, search.judge
             )
+            started = time.monotonic()
+            result = await execute_run(context, requests, plan, RunHooks(progress=on_progress))
             result.wall_s = time.monotonic() - started
         finally:
             truth = simulator.stop()

@@ -21,10 +21,11 @@ from turncal.drivers.sim.imu_model import ImuTruth, parameter_truth
 from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
 from turncal.service.calibration.solver import SOLVER_VERSION
 from turncal.service.calibration.units import report_scale
-from turncal.service.plans.parts import PARAMETER_NAMES, TRIADS, PartLimits, load_part
-from turncal.service.plans.profiles import Profile, load_profile
-from turncal.service.station.runner import combined_hash
+from turncal.service.plans.parts import PARAMETER_NAMES, TRIADS, PartLimits
+from turncal.service.plans.profiles import Profile, combined_hash
+from turncal.service.plans.search_path import SearchPath
 from turncal.service.store import Store
+from turncal.service.store.runs import ProfileRef, SlotRequest
 
 PART = "SIM-IMU"
 PROFILES = ("accel-24", "gyro-quick")
@@ -95,7 +96,13 @@ def simulated_record(
 @cache
 def simulated_profiles() -> list[Profile]:
     """The profiles a simulated lot's runs name (read once)."""
-    return [load_profile(name) for name in PROFILES]
+    shipped = SearchPath.of(environ={})
+    return [shipped.profile(name) for name in PROFILES]
+
+
+def shipped_limits() -> PartLimits:
+    """The shipped limits of the simulated part (a station's own folders do not apply)."""
+    return SearchPath.of(environ={}).part(PART)
 
 
 def judge_and_store(
@@ -123,14 +130,14 @@ def recalibrate(
     profiles = simulated_profiles()
     run_id = store.create_run(
         station,
-        [{"name": p.name, "hash": p.hash} for p in profiles],
+        [ProfileRef(p.name, p.hash) for p in profiles],
         combined_hash(profiles),
         {"simulated_lot": True},
-        [(1, unit.serial, lot, PART)],
+        [SlotRequest(1, unit.serial, lot, PART)],
     )
     rng = np.random.default_rng(seed)
     record = simulated_record(unit.serial, run_id, unit.truth, rng, overrides or {})
-    return judge_and_store(store, record, load_part(PART), run_id, 1)
+    return judge_and_store(store, record, shipped_limits(), run_id, 1)
 
 
 def add_simulated_lot(
@@ -151,9 +158,9 @@ def add_simulated_lot(
     are ``<lot>-<index>``. Returns the units in index order.
     """
     rng = np.random.default_rng(seed)
-    limits = load_part(PART)
+    limits = shipped_limits()
     profiles = simulated_profiles()
-    profile_entries = [{"name": p.name, "hash": p.hash} for p in profiles]
+    profile_entries = [ProfileRef(p.name, p.hash) for p in profiles]
     overrides_by_index = dict(out_of_limits or {})
     serials = [f"{lot}-{index:04d}" for index in range(count)]
     for serial in serials:
@@ -166,7 +173,7 @@ def add_simulated_lot(
             profile_entries,
             combined_hash(profiles),
             {"simulated_lot": True},
-            [(slot, serial, lot, PART) for slot, serial in enumerate(batch, start=1)],
+            [SlotRequest(slot, serial, lot, PART) for slot, serial in enumerate(batch, start=1)],
         )
         store.set_run_status(run_id, "running")
         for slot, serial in enumerate(batch, start=1):

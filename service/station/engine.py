@@ -1,10 +1,11 @@
 """The station service's run engine: one run at a time on the table, in a background task.
 
 It owns the drivers for the life of the process, checks them before each
-run, journals every state change and window as it happens, and publishes
-them as events. Pause is taken at the next checkpoint; abort and faults end
-in a safe stop. At start-up a run found in progress is marked interrupted;
-resuming it continues after its last committed window.
+run, records every state change and window as it happens (``recorder.py``),
+and publishes them as events. Every state change follows the run lifecycle
+(``store/lifecycle.py``). Pause is taken at the next checkpoint; abort and
+faults end in a safe stop. At start-up a run found in progress is marked
+interrupted; resuming it continues after its last committed window.
 """
 
 from __future__ import annotations
@@ -25,38 +26,32 @@ from prometheus_client import CollectorRegistry
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.records import WindowRecord
-from turncal.service.plans.parts import part_judge
-from turncal.service.plans.profiles import Profile, predict_step_durations
+from turncal.service.plans.design import CheckedPlan, PlanRefused, accept_plan
+from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.station.connections import StationDrivers
 from turncal.service.station.events import Event, EventHub
-from turncal.service.station.recorder import EngineJournal, EngineMetrics
+from turncal.service.station.metrics import EngineMetrics
+from turncal.service.station.recorder import RunRecorder
 from turncal.service.station.requests import (
     EngineError,
     IdempotencyConflict,
     InvalidState,
     StartRefused,
-    StartRequest,
     TableBusy,
     UnknownRun,
     check_part,
     check_slots,
     load_profiles,
 )
-from turncal.service.station.run_view import LiveRun, run_calibrations, run_view
-from turncal.service.station.runner import (
-    RunError,
-    RunJournal,
-    SlotRequest,
-    carry_out_run,
-    plan_step_timeouts,
-    register_run,
-)
+from turncal.service.station.run_view import LiveRun, RunView, run_view
+from turncal.service.station.runner import RunContext, RunError, carry_out_run, queue_run
 from turncal.service.station.sequencer import Progress, RunControl, RunHooks
-from turncal.service.station.table_hold import AXES, TableAccess, TableUnavailable
+from turncal.service.station.table_hold import AXES, TableHold, TableUnavailable
 from turncal.service.store import Store
+from turncal.service.store.lifecycle import ACTIVE_STATUSES, RunStatus, allowed
+from turncal.service.store.runs import RunRecord, RunRequest
 from turncal.service.store.schema import utc_now
-from turncal.service.store.store import ACTIVE_STATUSES
 
 __all__ = [
     "EngineError",
@@ -65,7 +60,6 @@ __all__ = [
     "InvalidState",
     "RunEngine",
     "StartRefused",
-    "StartRequest",
     "TableBusy",
     "UnknownRun",
 ]
@@ -82,19 +76,17 @@ class RunEngine:
         store: Store,
         drivers: StationDrivers,
         raw_dir: Path | None = None,
-        parts_dir: Path | None = None,
-        profile_dir: Path | None = None,
+        search: SearchPath | None = None,
     ) -> None:
         self.station = station
         self.store = store
         self.drivers = drivers
-        self.raw_dir = raw_dir
-        self.parts_dir = parts_dir
-        self.profile_dir = profile_dir
+        self.search = search or SearchPath.of(station)
+        self.context = RunContext(station, drivers, store, raw_dir, self.search.judge)
         self.events = EventHub()
         self.registry = CollectorRegistry()
         self._metrics = EngineMetrics(self.registry)
-        self.table = TableAccess(drivers.turntable, station.turntable.timeout_s, self._table_event)
+        self.table = TableHold(drivers.turntable, station.turntable.timeout_s, self._table_event)
         self._live: LiveRun | None = None
         self._start_lock = asyncio.Lock()
         self._imu_health: dict[int, dict[str, Any]] = {}
@@ -107,10 +99,10 @@ class RunEngine:
         watching it; the interrupted run ids."""
         interrupted = []
         for run in self.store.runs(station=self.station.name):
-            if run["status"] in ACTIVE_STATUSES:
-                reason = f"the service restarted while the run was {run['status']}"
-                self._journal(run["id"]).state("interrupted", reason)
-                interrupted.append(run["id"])
+            if run.status in ACTIVE_STATUSES:
+                reason = f"the service restarted while the run was {run.status}"
+                self._recorder(run.id).state("interrupted", reason)
+                interrupted.append(run.id)
         async with self.table.lock:
             with contextlib.suppress(TableUnavailable):
                 await self.table.connect()
@@ -119,9 +111,9 @@ class RunEngine:
             try:
                 async with asyncio.timeout(self.station.turntable.timeout_s * 5):
                     await imu.connect()
-                self._imu_health[slot] = {"connected": True, "error": None}
+                self._note_link(slot, None)
             except (ImuError, OSError, TimeoutError) as error:
-                self._imu_health[slot] = {"connected": False, "error": _text(error)}
+                self._note_link(slot, _text(error))
         self.table.start_monitor()
         return interrupted
 
@@ -148,8 +140,8 @@ class RunEngine:
     # -- runs ------------------------------------------------------------------
 
     async def start_run(
-        self, request: StartRequest, actor: str, idempotency_key: str | None = None
-    ) -> tuple[dict[str, Any], bool]:
+        self, request: RunRequest, actor: str, idempotency_key: str | None = None
+    ) -> tuple[RunView, bool]:
         """Queue a run and start it in the background; (run view, created).
 
         A retried start with the same Idempotency-Key and body returns the
@@ -166,80 +158,76 @@ class RunEngine:
                         raise IdempotencyConflict(idempotency_key, found[1])
                     return self.describe_run(found[1]), False
             self._refuse_if_busy()
-            profiles = load_profiles(self.profile_dir, request.profiles)
-            check_part(request.part, self.parts_dir)
-            requests = [
-                SlotRequest(s.slot, s.serial, request.lot, request.part) for s in request.slots
-            ]
-            check_slots(self.station, requests)
+            profiles = load_profiles(self.search, request.profiles)
+            check_part(request.part, self.search)
+            check_slots(self.station, request.slots)
             try:
-                plan_step_timeouts(self.station, requests, profiles)
-            except RunError as error:
-                raise StartRefused("profiles", request.profiles, str(error)) from None
-            run_id = register_run(
-                self.store,
-                self.station,
-                requests,
-                profiles,
-                request=request.as_json(),
+                plan = accept_plan(profiles, self.station)
+            except PlanRefused as error:
+                raise StartRefused("profiles", list(request.profiles), str(error)) from None
+            run_id = queue_run(
+                self.context,
+                request.slots,
+                plan,
+                request=request,
                 created_by=actor,
                 idempotency=None if idempotency_key is None else (idempotency_key, request_hash),
             )
-            self._journal(run_id).event("state", {"status": "queued", "reason": None})
+            self._recorder(run_id).event("state", {"status": "queued", "reason": None})
             self._metrics.runs_started.inc()
-            self._launch(run_id, profiles, skip_steps=0)
+            self._launch(run_id, plan, skip_steps=0)
         return self.describe_run(run_id), True
 
-    async def pause(self, run_id: int, actor: str) -> dict[str, Any]:
+    async def pause(self, run_id: int, actor: str) -> RunView:
         """Ask the live run to pause at its next checkpoint."""
         live = self._live_run(run_id, "pause")
-        status = self.store.run(run_id)["status"]
-        if status != "running":
-            raise InvalidState(run_id, status, "pause")
+        self._require(self._run(run_id), "pausing", "pause")
         live.control.pause.set()
-        self._journal(run_id).state("pausing", f"pause asked by {actor}")
+        self._recorder(run_id).state("pausing", f"pause asked by {actor}")
         return self.describe_run(run_id)
 
-    async def resume(self, run_id: int, actor: str) -> dict[str, Any]:
+    async def resume(self, run_id: int, actor: str) -> RunView:
         """Continue a paused run, or an interrupted one after its last committed window."""
-        status = self._run(run_id)["status"]
+        run = self._run(run_id)
         live = self._live
-        if status in ("paused", "pausing") and live is not None and live.run_id == run_id:
-            if status == "paused":
+        if run.status in ("paused", "pausing") and live is not None and live.run_id == run_id:
+            if run.status == "paused":
                 live.control.resume.set()
             else:
                 live.control.pause.clear()
-                self._journal(run_id).state("running", f"pause cancelled by {actor}")
+                self._recorder(run_id).state("running", f"pause cancelled by {actor}")
             return self.describe_run(run_id)
-        if status != "interrupted":
-            raise InvalidState(run_id, status, "resume")
+        self._require(run, "queued", "resume")
         async with self._start_lock:
             self._refuse_if_busy()
-            profiles = self._resumable_profiles(run_id)
+            plan = self._resumable_plan(run)
             skip = self._committed_steps(run_id)
-            self._journal(run_id).state("queued", f"resumed by {actor}")
-            self._launch(run_id, profiles, skip_steps=skip)
+            self._recorder(run_id).state("queued", f"resumed by {actor}")
+            self._launch(run_id, plan, skip_steps=skip)
         return self.describe_run(run_id)
 
-    async def abort(self, run_id: int, actor: str) -> dict[str, Any]:
+    async def abort(self, run_id: int, actor: str) -> RunView:
         """Stop the live run now: the table is brought to a safe stop, windows kept."""
         live = self._live_run(run_id, "abort")
-        live.control.abort.set()
-        self._journal(run_id).state("aborting", f"abort asked by {actor}")
+        run = self._run(run_id)
+        if run.status != "aborting":
+            self._require(run, "aborting", "abort")
+            live.control.abort.set()
+            self._recorder(run_id).state("aborting", f"abort asked by {actor}")
         return self.describe_run(run_id)
 
-    def describe_run(self, run_id: int) -> dict[str, Any]:
+    def describe_run(self, run_id: int) -> RunView:
         """The run view: state, progress, ETA and per-slot status."""
         run = self._run(run_id)
         live = self._live if self._live and self._live.run_id == run_id else None
         return run_view(self.store, run, live, self._total_steps(run))
 
     def list_runs(
-        self, status: str | None = None, lot: str | None = None, limit: int = 100
-    ) -> list[dict[str, Any]]:
+        self, status: RunStatus | None = None, lot: str | None = None, limit: int = 100
+    ) -> list[RunView]:
         """Run views, newest first."""
         found = self.store.runs(station=self.station.name, status=status, lot=lot, limit=limit)
-        return [self.describe_run(run["id"]) for run in reversed(found)]
+        return [self.describe_run(run.id) for run in reversed(found)]
 
     # -- the table ---------------------------------------------------------------
 
@@ -252,7 +240,8 @@ class RunEngine:
         live = self._live
         if live is not None and live.task is not None:
             live.control.abort.set()
-            self._journal(live.run_id).state("aborting", f"table stop by {actor}")
+            if allowed(self._run(live.run_id).status, "aborting"):
+                self._recorder(live.run_id).state("aborting", f"table stop by {actor}")
             with contextlib.suppress(Exception, asyncio.CancelledError):
                 async with asyncio.timeout(self.station.turntable.safe_stop_retry_s + 30.0):
                     await asyncio.shield(live.task)
@@ -306,102 +295,70 @@ class RunEngine:
 
     # -- inside ----------------------------------------------------------------
 
-    def _launch(self, run_id: int, profiles: list[Profile], skip_steps: int) -> None:
-        limits = self.station.turntable.limits
-        predicted = [t for p in profiles for t in predict_step_durations(p, limits)]
-        live = LiveRun(run_id, profiles, RunControl(), predicted, skip_steps, time.monotonic())
+    def _launch(self, run_id: int, plan: CheckedPlan, skip_steps: int) -> None:
+        live = LiveRun(run_id, plan, RunControl(), skip_steps, time.monotonic())
         self._live = live
+        self._steps_of_run[run_id] = plan.steps
         self._metrics.run_active.set(1)
         live.task = asyncio.create_task(self._execute(live))
 
     async def _execute(self, live: LiveRun) -> None:
-        journal = self._journal(live.run_id)
+        recorder = self._recorder(live.run_id)
         try:
             async with self.table.lock:
                 try:
                     await self.table.check()
                 except TableUnavailable as error:
-                    journal.state("failed", f"health check before the run: {error}")
+                    recorder.state("failed", f"health check before the run: {error}")
                     return
-                imus = await self._checked_imus(live.run_id, journal)
                 hooks = RunHooks(
                     progress=lambda p: self._on_progress(live, p),
-                    windows=lambda records: self._on_windows(journal, records),
+                    windows=lambda records: self._on_windows(recorder, records),
                     reading=self.table.note_reading,
                     status=self.table.note_status,
-                    paused=lambda: journal.state("paused", "paused at a checkpoint"),
-                    resumed=lambda: journal.state("running", "resumed"),
+                    paused=lambda: recorder.state("paused", "paused at a checkpoint"),
+                    resumed=lambda: recorder.state("running", "resumed"),
+                    link=self._note_link,
                 )
                 with contextlib.suppress(RunError):
                     await carry_out_run(
-                        self.station,
-                        self.store,
-                        self.drivers.turntable,
-                        imus,
+                        self.context,
                         live.run_id,
-                        live.profiles,
-                        raw_dir=self.raw_dir,
-                        hooks=hooks,
-                        control=live.control,
-                        journal=journal,
-                        judge=part_judge(self.parts_dir),
+                        live.plan,
+                        hooks,
+                        live.control,
+                        recorder,
                         skip_steps=live.skip_steps,
                     )
                 with contextlib.suppress(TableUnavailable):
                     await self.table.poll()
         except Exception as error:  # the engine must outlive any run
             with contextlib.suppress(Exception):
-                journal.state("failed", f"engine error: {_text(error)}")
+                recorder.state("failed", f"engine error: {_text(error)}")
         finally:
-            status = self.store.run(live.run_id)["status"]
+            status = self.store.run(live.run_id).status
             self._metrics.runs_ended.labels(status=status).inc()
             self._metrics.run_active.set(0)
-            for record in run_calibrations(self.store, live.run_id):
-                journal.event(
+            for record in self.store.run_calibrations(live.run_id):
+                recorder.event(
                     "calibration",
                     {"serial": record.serial, "version": record.version, "passed": record.passed},
                 )
             if self._live is live:
                 self._live = None
 
-    async def _checked_imus(self, run_id: int, journal: RunJournal) -> dict[int, Imu]:
-        """The requested slots' IMUs that answer, reconnecting once; the others fail."""
-        imus = {}
-        timeout_s = self.station.turntable.timeout_s * 5
-        for slot in self.store.run(run_id)["slots"]:
-            if slot["status"] == "failed":
-                continue
-            imu = self.drivers.imus.get(slot["slot"])
-            if imu is None:
-                journal.slot(slot["slot"], "failed", f"slot {slot['slot']} has no IMU connection")
-                continue
-            try:
-                async with asyncio.timeout(timeout_s):
-                    await imu.identify()
-            except (ImuError, OSError, TimeoutError):
-                try:
-                    with contextlib.suppress(Exception):
-                        await imu.close()
-                    async with asyncio.timeout(timeout_s):
-                        await imu.connect()
-                except (ImuError, OSError, TimeoutError) as error:
-                    self._imu_health[slot["slot"]] = {"connected": False, "error": _text(error)}
-                    reason = f"slot {slot['slot']}: IMU link: {_text(error)}"
-                    journal.slot(slot["slot"], "failed", reason)
-                    continue
-            self._imu_health[slot["slot"]] = {"connected": True, "error": None}
-            imus[slot["slot"]] = imu
-        return imus
+    def _note_link(self, slot: int, problem: str | None) -> None:
+        self._imu_health[slot] = {"connected": problem is None, "error": problem}
 
     def _on_progress(self, live: LiveRun, progress: Progress) -> None:
         live.progress = progress
         self._publish(live.run_id, "progress", dataclasses.asdict(progress))
 
-    def _on_windows(self, journal: EngineJournal, records: Sequence[WindowRecord]) -> None:
+    def _on_windows(self, recorder: RunRecorder, records: Sequence[WindowRecord]) -> None:
         for record in records:
             self._metrics.windows.labels(slot=str(record.slot)).inc()
             self._metrics.rejected_frames.labels(slot=str(record.slot)).inc(record.rejected_frames)
-            journal.event(
+            recorder.event(
                 "window",
                 {
                     "window_id": record.id,
@@ -426,57 +383,62 @@ class RunEngine:
     def _publish(self, run_id: int | None, kind: str, data: dict[str, Any]) -> None:
         self.events.publish(Event(None, run_id, kind, utc_now(), data))
 
-    def _journal(self, run_id: int) -> EngineJournal:
-        return EngineJournal(self.store, run_id, self.events)
+    def _recorder(self, run_id: int) -> RunRecorder:
+        return RunRecorder(self.store, run_id, self.events)
 
-    def _total_steps(self, run: dict[str, Any]) -> int | None:
-        if run["id"] not in self._steps_of_run:
+    def _total_steps(self, run: RunRecord) -> int | None:
+        if run.id not in self._steps_of_run:
             try:
-                profiles = self._resumable_profiles(run["id"], run)
+                profiles = self._recorded_profiles(run)
             except EngineError:
                 return None
-            self._steps_of_run[run["id"]] = sum(len(p.steps) for p in profiles)
-        return self._steps_of_run[run["id"]]
+            self._steps_of_run[run.id] = sum(len(p.steps) for p in profiles)
+        return self._steps_of_run[run.id]
 
-    def _run(self, run_id: int) -> dict[str, Any]:
+    def _run(self, run_id: int) -> RunRecord:
         try:
             run = self.store.run(run_id)
         except Exception:
             raise UnknownRun(run_id) from None
-        if run["station"] != self.station.name:
+        if run.station != self.station.name:
             raise UnknownRun(run_id)
         return run
+
+    def _require(self, run: RunRecord, target: RunStatus, action: str) -> None:
+        """InvalidState unless the lifecycle lets the run move to ``target``."""
+        if not allowed(run.status, target):
+            raise InvalidState(run.id, run.status, action)
 
     def _live_run(self, run_id: int, action: str) -> LiveRun:
         run = self._run(run_id)
         if self._live is None or self._live.run_id != run_id:
-            raise InvalidState(run_id, run["status"], action)
+            raise InvalidState(run_id, run.status, action)
         return self._live
 
     def _refuse_if_busy(self) -> None:
         if self._live is not None:
-            raise TableBusy(self._live.run_id, self.store.run(self._live.run_id)["status"])
+            raise TableBusy(self._live.run_id, self.store.run(self._live.run_id).status)
         busy = self.store.running_run(self.station.name)
         if busy is not None:
-            raise TableBusy(busy["id"], busy["status"])
+            raise TableBusy(busy.id, busy.status)
 
-    def _resumable_profiles(self, run_id: int, run: dict[str, Any] | None = None) -> list[Profile]:
+    def _recorded_profiles(self, run: RunRecord) -> list[Any]:
         """The run's profiles as it recorded them; refused if a file changed since."""
-        run = run or self._run(run_id)
-        names = (run.get("request") or {}).get("profiles")
-        if not names:
-            raise InvalidState(run_id, run["status"], "resume (it was not started by the service)")
-        profiles = load_profiles(self.profile_dir, names)
-        recorded = [p["hash"] for p in run["profiles"]]
-        if [p.hash for p in profiles] != recorded:
-            raise InvalidState(
-                run_id, run["status"], "resume (its profiles changed since it started)"
-            )
+        if run.request is None:
+            raise InvalidState(run.id, run.status, "resume (it was not started by the service)")
+        profiles = load_profiles(self.search, run.request.profiles)
+        if [p.hash for p in profiles] != [p.hash for p in run.profiles]:
+            raise InvalidState(run.id, run.status, "resume (its profiles changed since it started)")
         return profiles
 
+    def _resumable_plan(self, run: RunRecord) -> CheckedPlan:
+        try:
+            return accept_plan(self._recorded_profiles(run), self.station)
+        except PlanRefused as error:
+            raise InvalidState(run.id, run.status, f"resume ({error})") from None
+
     def _committed_steps(self, run_id: int) -> int:
-        sequences = {w.sequence for w in self.store.windows(run_id)}
-        return len(sequences)
+        return len({w.sequence for w in self.store.windows(run_id)})
 
 
 def _text(error: BaseException) -> str:

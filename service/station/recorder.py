@@ -1,59 +1,40 @@
-"""How the engine records a run: store the change, journal it, publish it; and its metrics."""
+"""How a run is recorded as it happens: the store's state, the journal, the live events.
+
+Every state and slot change goes to the run's record in the store and to its
+journal (an append-only event per change); the station service also publishes
+each one to its subscribers. A move the run lifecycle does not have raises
+``TransitionRefused`` before anything is journaled.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
-from prometheus_client import CollectorRegistry, Counter, Gauge
-
 from turncal.service.station.events import Event, EventHub
-from turncal.service.station.runner import RunJournal
 from turncal.service.store import Store
+from turncal.service.store.lifecycle import RunStatus, SlotStatus
 
 
-class EngineJournal(RunJournal):
-    """Store the change, journal it, and publish it as an event."""
+class RunRecorder:
+    """The record of one run: state, slots and events into the store, and out as events."""
 
-    def __init__(self, store: Store, run_id: int, events: EventHub) -> None:
-        super().__init__(store, run_id)
+    def __init__(self, store: Store, run_id: int, events: EventHub | None = None) -> None:
+        self.store = store
+        self.run_id = run_id
         self.events = events
 
-    def state(self, status: str, reason: str | None = None) -> None:
-        super().state(status, reason)
+    def state(self, status: RunStatus, reason: str | None = None) -> None:
+        """The run moved to ``status``."""
+        self.store.set_run_status(self.run_id, status, reason)
         self.event("state", {"status": status, "reason": reason})
 
-    def slot(self, slot: int, status: str, reason: str | None = None) -> None:
-        super().slot(slot, status, reason)
+    def slot(self, slot: int, status: SlotStatus, reason: str | None = None) -> None:
+        """One slot moved to ``status`` (pending, running, completed, failed)."""
+        self.store.set_slot_status(self.run_id, slot, status, reason)
         self.event("slot", {"slot": slot, "status": status, "reason": reason})
 
     def event(self, kind: str, data: dict[str, Any]) -> None:
+        """Journal an event of the run and publish it."""
         event_id, at = self.store.add_event(self.run_id, kind, data)
-        self.events.publish(Event(event_id, self.run_id, kind, at, data))
-
-
-class EngineMetrics:
-    """The engine's Prometheus metrics."""
-
-    def __init__(self, registry: CollectorRegistry) -> None:
-        self.runs_started = Counter("turncal_runs_started", "Runs started.", registry=registry)
-        self.runs_ended = Counter(
-            "turncal_runs_ended", "Runs ended, by final status.", ["status"], registry=registry
-        )
-        self.run_active = Gauge(
-            "turncal_run_active", "1 while a run holds the table.", registry=registry
-        )
-        self.windows = Counter(
-            "turncal_windows_committed", "Windows committed.", ["slot"], registry=registry
-        )
-        self.rejected_frames = Counter(
-            "turncal_rejected_frames",
-            "IMU frames rejected in windows.",
-            ["slot"],
-            registry=registry,
-        )
-        self.position = Gauge(
-            "turncal_table_position_deg",
-            "Last known table angle (deg).",
-            ["axis"],
-            registry=registry,
-        )
+        if self.events is not None:
+            self.events.publish(Event(event_id, self.run_id, kind, at, data))

@@ -1,29 +1,20 @@
-"""What the station service is asked to do, and the ways the engine refuses.
+"""What the station service is asked to do, checked, and the ways the engine refuses.
 
 Each refusal names what was wrong; the API maps them to HTTP problems
-(404 unknown run, 409 busy table or wrong state, 422 refused request).
+(404 unknown run, 409 busy table or a move the run lifecycle does not have,
+422 refused request).
 """
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from turncal.service.plans.parts import PartError, load_part
-from turncal.service.plans.profiles import (
-    PROFILE_DIR,
-    Profile,
-    ProfileError,
-    available_profiles,
-    load_profile,
-)
+from turncal.service.plans.parts import PartError
+from turncal.service.plans.profiles import Profile, ProfileError
+from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import StationConfig
-from turncal.service.station.runner import SlotRequest
-
-PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+from turncal.service.store.runs import SlotRequest
 
 
 class EngineError(Exception):
@@ -43,6 +34,8 @@ class TableBusy(EngineError):
 
 
 class InvalidState(EngineError):
+    """The run's state does not allow what was asked (a move the lifecycle does not have)."""
+
     def __init__(self, run_id: int, status: str, action: str) -> None:
         super().__init__(f"cannot {action} run {run_id}: it is {status}")
         self.run_id = run_id
@@ -63,45 +56,21 @@ class IdempotencyConflict(EngineError):
         self.run_id = run_id
 
 
-@dataclass(frozen=True)
-class StartRequest:
-    """What the line asks for: units in slots, the profiles to run, lot and part number."""
-
-    slots: list[SlotRequest]
-    profiles: list[str]
-    lot: str
-    part: str
-
-    def as_json(self) -> dict[str, Any]:
-        return {
-            "slots": [{"slot": s.slot, "serial": s.serial} for s in self.slots],
-            "profiles": list(self.profiles),
-            "lot": self.lot,
-            "part": self.part,
-        }
-
-
-def load_profiles(profile_dir: Path | None, names: Sequence[str]) -> list[Profile]:
-    """Profiles by name (never a path: the API must not read arbitrary files)."""
+def load_profiles(search: SearchPath, names: Sequence[str]) -> list[Profile]:
+    """Profiles by name along the station's search path (never a path)."""
     profiles = []
     for index, name in enumerate(names):
-        if not PROFILE_NAME.match(name):
-            raise StartRefused(f"profiles[{index}]", name, "not a profile name")
-        source = (profile_dir or PROFILE_DIR) / f"{name}.yaml"
-        if not source.is_file():
-            known = ", ".join(available_profiles())
-            raise StartRefused(f"profiles[{index}]", name, f"unknown profile; available: {known}")
         try:
-            profiles.append(load_profile(source))
+            profiles.append(search.profile(name))
         except ProfileError as error:
             raise StartRefused(f"profiles[{index}]", name, str(error)) from None
     return profiles
 
 
-def check_part(part: str, parts_dir: Path | None) -> None:
-    """The part number must have limits on file."""
+def check_part(part: str, search: SearchPath) -> None:
+    """The part number must have a valid limits file on the search path."""
     try:
-        load_part(part, parts_dir)
+        search.part(part)
     except PartError as error:
         raise StartRefused("part", part, str(error)) from None
 

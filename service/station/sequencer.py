@@ -1,4 +1,4 @@
-"""The run engine: step the table through profiles and commit one window per slot and step.
+"""The sequencer: step the table through a plan and commit one window per slot and step.
 
 Every completed window is a checkpoint: it is committed to the store before
 the next step starts. A pause is taken at the next checkpoint, with the table
@@ -34,7 +34,8 @@ from turncal.service.calibration.windows import (
     WindowQualityError,
     reduce_on_arrivals,
 )
-from turncal.service.plans.profiles import Profile, StaticStep, Step
+from turncal.service.plans.design import CheckedPlan
+from turncal.service.plans.profiles import StaticStep, Step
 from turncal.service.station.streams import SlotStream
 from turncal.service.store import Store
 
@@ -59,8 +60,9 @@ class RunControl:
 
 @dataclass
 class RunHooks:
-    """Callbacks a sequence reports through: progress, committed windows, table readings,
-    and the moments a pause is taken and left."""
+    """Callbacks a run reports through: progress, committed windows, table readings,
+    the moments a pause is taken and left, and each IMU link's state as the run
+    identifies it (``link(slot, None)`` when it answers, else the reason)."""
 
     progress: Callable[[Progress], None] | None = None
     windows: Callable[[Sequence[WindowRecord]], None] | None = None
@@ -68,6 +70,7 @@ class RunHooks:
     status: Callable[[TableStatus], None] | None = None
     paused: Callable[[], None] | None = None
     resumed: Callable[[], None] | None = None
+    link: Callable[[int, str | None], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -315,19 +318,14 @@ class Sequencer:
         if self.hooks.resumed is not None:
             self.hooks.resumed()
 
-    async def run(
-        self,
-        profiles: Sequence[Profile],
-        step_timeouts: Sequence[Sequence[float]],
-        skip_steps: int = 0,
-    ) -> None:
-        """Run every step of every profile; ``step_timeouts`` bounds each step's motion (s).
+    async def run(self, plan: CheckedPlan, skip_steps: int = 0) -> None:
+        """Run every step of the plan; each step's predicted time bounds its motion (s).
 
         The first ``skip_steps`` steps are taken as done (a resumed run: their
         windows are committed). On any failure the table is safely stopped and
         the exception re-raised.
         """
-        total = sum(len(p.steps) for p in profiles)
+        total = plan.steps
         self._sequence = skip_steps
         readers: list[asyncio.Task[None]] = []
         try:
@@ -336,7 +334,7 @@ class Sequencer:
                 await setup.imu.start(setup.rate_hz)
                 readers.append(asyncio.create_task(self._read_imu(setup)))
             number = 0
-            for profile, timeouts in zip(profiles, step_timeouts, strict=True):
+            for profile, timeouts in zip(plan.profiles, plan.step_durations_s, strict=True):
                 for step, timeout in zip(profile.steps, timeouts, strict=True):
                     number += 1
                     if number <= skip_steps:

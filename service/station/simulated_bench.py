@@ -11,10 +11,9 @@ import numpy as np
 
 from turncal.drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
 from turncal.drivers.sim.truth import UnitTruth
-from turncal.service.calibration import kinematics
 from turncal.service.calibration.calibrate import TRIADS, triad_rows
 from turncal.service.calibration.kinematics import mounting_matrix
-from turncal.service.plans.station_file import StationConfig
+from turncal.service.plans.station_file import StationConfig, g_local
 from turncal.service.store import Store
 
 
@@ -26,7 +25,7 @@ def unit_seed(station_seed: int, serial: str) -> int:
 def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
     """A simulated table carrying a simulated IMU with the given serial in each slot."""
     site = station.site
-    gravity = site.g_local or kinematics.normal_gravity(site.latitude_deg, site.height_m)
+    gravity = g_local(site)
     table = station.turntable
     limits = [
         AxisLimits(a.rate_max_deg_s, a.accel_max_deg_s2, a.position_min_deg, a.position_max_deg)

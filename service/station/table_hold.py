@@ -27,7 +27,7 @@ class TableUnavailable(RuntimeError):
     """The table did not answer; the message says what failed."""
 
 
-class TableAccess:
+class TableHold:
     """The table behind one lock, with its last known state for the API."""
 
     def __init__(

@@ -1,4 +1,4 @@
-"""The run journal (every state change and window as it happens) and idempotent starts."""
+"""The run journal: every state change and window of a run, as it happened, append-only."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ from typing import Any
 from sqlalchemy import insert, select
 
 from turncal.service.store.base import StoreBase
-from turncal.service.store.schema import idempotency_keys, run_events, utc_now
+from turncal.service.store.schema import run_events, utc_now
 
 
 class JournalTables(StoreBase):
-    """Append-only run events, and the runs that Idempotency-Keys started."""
+    """Append-only run events."""
 
     def add_event(self, run_id: int, kind: str, data: dict[str, Any]) -> tuple[int, str]:
         """Journal one event of a run; its id and time."""
@@ -30,12 +30,3 @@ class JournalTables(StoreBase):
         )
         with self._read(f"read the journal of run {run_id}") as conn:
             return [dict(row) for row in conn.execute(query).mappings()]
-
-    def idempotent_run(self, key: str) -> tuple[str, int] | None:
-        """(request hash, run id) of the run this Idempotency-Key started, or None."""
-        query = select(idempotency_keys.c.request_hash, idempotency_keys.c.run_id).where(
-            idempotency_keys.c.key == key
-        )
-        with self._read("read an idempotency key") as conn:
-            row = conn.execute(query).first()
-        return None if row is None else (row.request_hash, row.run_id)

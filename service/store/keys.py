@@ -1,8 +1,8 @@
-"""API keys and roles: who may do what on the station service.
+"""API keys and roles: who may do what on the station service, and the keys' table.
 
 A key is ``tc_<prefix>_<secret>``: the prefix (8 lower-case hex digits) finds
 the stored key, the secret (``secrets.token_urlsafe(32)``, 256 bits) proves it.
-Only the SHA-256 of the whole key is stored.
+Only the SHA-256 of the whole key is stored, never the secret.
 """
 
 from __future__ import annotations
@@ -12,9 +12,12 @@ import hmac
 import re
 import secrets
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
-from turncal.service.store import Store
+from sqlalchemy import insert, select, update
+
+from turncal.service.store.base import StoreBase, StoreError
+from turncal.service.store.schema import api_keys, utc_now
 
 Role = Literal["station", "technician", "admin"]
 ROLES: tuple[Role, ...] = ("station", "technician", "admin")  # each includes the ones before it
@@ -40,7 +43,49 @@ def new_key(role: Role, name: str) -> tuple[str, str, str]:
     return full_key, prefix, key_hash(full_key)
 
 
-def issue_key(store: Store, role: Role, name: str) -> tuple[int, str]:
+class KeyTables(StoreBase):
+    """The keys' table: public prefix, hash, role, holder's name, revocation."""
+
+    def add_api_key(self, name: str, role: str, prefix: str, key_hash: str) -> int:
+        """Store a new key by its public prefix and hash; its id."""
+        with self._write(f"add API key {name!r}") as conn:
+            taken = conn.execute(select(api_keys.c.id).where(api_keys.c.prefix == prefix)).first()
+            if taken is not None:
+                raise StoreError(f"an API key with prefix {prefix} exists already")
+            new = insert(api_keys).values(
+                name=name, role=role, prefix=prefix, key_hash=key_hash, created_at=utc_now()
+            )
+            key_id: int = conn.execute(new.returning(api_keys.c.id)).scalar_one()
+        return key_id
+
+    def api_key(self, prefix: str) -> dict[str, Any] | None:
+        """The key with this prefix (revoked or not, with its hash), or None."""
+        with self._read("read API key") as conn:
+            row = conn.execute(select(api_keys).where(api_keys.c.prefix == prefix)).mappings()
+            found = row.first()
+        return None if found is None else dict(found)
+
+    def api_keys(self) -> list[dict[str, Any]]:
+        """Every key, oldest first, without the hashes."""
+        columns = [c for c in api_keys.columns if c.name != "key_hash"]
+        with self._read("list API keys") as conn:
+            rows = conn.execute(select(*columns).order_by(api_keys.c.id)).mappings()
+            return [dict(row) for row in rows]
+
+    def revoke_api_key(self, key_id: int) -> None:
+        """Revoke a key for good; revoking it again changes nothing."""
+        with self._write(f"revoke API key {key_id}") as conn:
+            found = conn.execute(select(api_keys.c.revoked_at).where(api_keys.c.id == key_id))
+            row = found.first()
+            if row is None:
+                raise StoreError(f"unknown key {key_id}")
+            if row.revoked_at is None:
+                conn.execute(
+                    update(api_keys).where(api_keys.c.id == key_id).values(revoked_at=utc_now())
+                )
+
+
+def issue_key(store: KeyTables, role: Role, name: str) -> tuple[int, str]:
     """Create and store a key; returns (key id, full key). The full key is not kept."""
     while True:
         full_key, prefix, hashed = new_key(role, name)
@@ -61,7 +106,7 @@ class Principal:
         return ROLES.index(self.role) >= ROLES.index(role)
 
 
-def authenticate(store: Store, presented: str) -> Principal | None:
+def authenticate(store: KeyTables, presented: str) -> Principal | None:
     """The principal of a presented key, or None when it is malformed, unknown or revoked."""
     match = KEY_PATTERN.match(presented)
     if match is None:

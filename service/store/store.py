@@ -1,4 +1,4 @@
-"""The persistent store: units, runs and their slots, windows, calibration versions.
+"""The persistent store: units, windows and calibration versions, and every table group.
 
 SQLAlchemy Core only, so that PostgreSQL can take over from the embedded
 SQLite file. Every public method is one transaction: it either happens whole
@@ -10,16 +10,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal, get_args
+from typing import Any
 
 from sqlalchemy import Engine, and_, func, insert, select, update
 from sqlalchemy.engine import URL, Connection, make_url
 from sqlalchemy.exc import SQLAlchemyError
 
 from turncal.service.calibration.records import CalibrationRecord, WindowRecord
+from turncal.service.store.audit import AuditTables
 from turncal.service.store.base import PASSWORD_IN_URL, StoreError, reason
 from turncal.service.store.journal import JournalTables
-from turncal.service.store.key_tables import AccessTables
+from turncal.service.store.keys import KeyTables
 from turncal.service.store.lots import LotTables
 from turncal.service.store.migrations import SchemaVersionError, schema_version, upgrade
 from turncal.service.store.reviews import ReviewTables, approval
@@ -31,40 +32,21 @@ from turncal.service.store.rows import (
     window_from_row,
     window_row,
 )
+from turncal.service.store.runs import RunTables
 from turncal.service.store.schema import (
     active_calibrations,
     begin_write,
     calibration_reviews,
     calibrations,
     create_store_engine,
-    idempotency_keys,
     run_slots,
-    runs,
     units,
     utc_now,
     windows,
 )
 
-RunStatus = Literal[
-    "queued",
-    "running",
-    "pausing",
-    "paused",
-    "aborting",
-    "aborted",
-    "completed",
-    "failed",
-    "interrupted",
-]
-RUN_STATUSES: tuple[RunStatus, ...] = get_args(RunStatus)
-ACTIVE_STATUSES = ("queued", "running", "pausing", "paused", "aborting")
-TERMINAL_STATUSES = ("aborted", "completed", "failed", "interrupted")
 
-
-SLOT_STATUSES = ("pending", "running", "completed", "failed")
-
-
-class Store(AccessTables, JournalTables, LotTables, ReviewTables):
+class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewTables):
     """Access to one database; open it with ``Store.open``."""
 
     @classmethod
@@ -188,139 +170,6 @@ class Store(AccessTables, JournalTables, LotTables, ReviewTables):
             unit["passed"] = None if verdict is None or withdrawn else bool(verdict)
         return found
 
-    # -- runs ----------------------------------------------------------------
-
-    def create_run(
-        self,
-        station: str,
-        profiles: list[dict[str, Any]],
-        profile_hash: str,
-        config: dict[str, Any],
-        slots: list[tuple[int, str, str, str]],
-        request: dict[str, Any] | None = None,
-        created_by: str | None = None,
-        idempotency: tuple[str, str] | None = None,
-    ) -> int:
-        """Queue a run; ``slots`` are (slot, serial, lot, part) of registered units.
-
-        ``request`` is what was asked for (kept to resume the run), and
-        ``idempotency`` an (Idempotency-Key, request hash) pair recorded with it
-        in the same transaction.
-        """
-        if not slots:
-            raise StoreError("cannot create run: no slots")
-        for position, name in ((0, "slot"), (1, "serial")):
-            values = [entry[position] for entry in slots]
-            if len(set(values)) != len(values):
-                raise StoreError(f"cannot create run: a {name} appears twice in {values}")
-        with self._write(f"create run on {station}") as conn:
-            serials = [serial for _, serial, _, _ in slots]
-            known = set(conn.scalars(select(units.c.serial).where(units.c.serial.in_(serials))))
-            missing = [serial for serial in serials if serial not in known]
-            if missing:
-                raise StoreError(f"unknown unit serial {', '.join(missing)}")
-            new_run = insert(runs).values(
-                station=station,
-                status="queued",
-                profiles=profiles,
-                profile_hash=profile_hash,
-                config=config,
-                created_at=utc_now(),
-                request=request,
-                created_by=created_by,
-            )
-            run_id: int = conn.execute(new_run.returning(runs.c.id)).scalar_one()
-            if idempotency is not None:
-                key, request_hash = idempotency
-                conn.execute(
-                    insert(idempotency_keys).values(
-                        key=key, request_hash=request_hash, run_id=run_id, created_at=utc_now()
-                    )
-                )
-            conn.execute(
-                insert(run_slots),
-                [
-                    {"run_id": run_id, "slot": slot, "serial": serial, "lot": lot, "part": part}
-                    for slot, serial, lot, part in slots
-                ],
-            )
-        return run_id
-
-    def set_run_status(self, run_id: int, status: str, reason: str | None = None) -> None:
-        """Move a run to ``status``; ``reason`` describes the new state.
-
-        The first move to "running" stamps started_at; a terminal state stamps
-        ended_at, and any other state (a resumed run) clears it.
-        """
-        if status not in RUN_STATUSES:
-            raise StoreError(f"unknown run status {status!r}")
-        now = utc_now()
-        values: dict[str, Any] = {
-            "status": status,
-            "reason": reason,
-            "ended_at": now if status in TERMINAL_STATUSES else None,
-        }
-        if status == "running":
-            values["started_at"] = func.coalesce(runs.c.started_at, now)
-        self._update_run(run_id, values, f"set status of run {run_id}")
-
-    def set_slot_status(
-        self, run_id: int, slot: int, status: str, reason: str | None = None
-    ) -> None:
-        """Move one slot of a run to ``status`` (pending, running, completed, failed)."""
-        if status not in SLOT_STATUSES:
-            raise StoreError(f"unknown slot status {status!r}")
-        with self._write(f"set status of run {run_id} slot {slot}") as conn:
-            changed = conn.execute(
-                update(run_slots)
-                .where(run_slots.c.run_id == run_id, run_slots.c.slot == slot)
-                .values(status=status, reason=reason)
-            )
-            if changed.rowcount == 0:
-                raise StoreError(f"run {run_id} has no slot {slot}")
-
-    def set_run_raw(self, run_id: int, raw_path: str, raw_sha256: str) -> None:
-        """Record where the run's raw data file is and its SHA-256."""
-        values = {"raw_path": raw_path, "raw_sha256": raw_sha256}
-        self._update_run(run_id, values, f"set raw data of run {run_id}")
-
-    def run(self, run_id: int) -> dict[str, Any]:
-        """The run with its ``slots``; StoreError if unknown."""
-        found = self._runs(runs.c.id == run_id)
-        if not found:
-            raise StoreError(f"unknown run {run_id}")
-        return found[0]
-
-    def runs(
-        self,
-        station: str | None = None,
-        status: str | None = None,
-        lot: str | None = None,
-        limit: int | None = None,
-    ) -> list[dict[str, Any]]:
-        """Runs, optionally of one station, status and/or lot, ordered by id.
-
-        ``limit`` keeps the newest ``limit`` of them.
-        """
-        conditions = []
-        if station is not None:
-            conditions.append(runs.c.station == station)
-        if status is not None:
-            conditions.append(runs.c.status == status)
-        if lot is not None:
-            conditions.append(
-                runs.c.id.in_(select(run_slots.c.run_id).where(run_slots.c.lot == lot))
-            )
-        if limit is not None:
-            newest = select(runs.c.id).where(*conditions).order_by(runs.c.id.desc()).limit(limit)
-            conditions.append(runs.c.id.in_(newest))
-        return self._runs(*conditions)
-
-    def running_run(self, station: str) -> dict[str, Any] | None:
-        """The station's newest run that is queued or in progress, or None."""
-        found = self._runs(runs.c.station == station, runs.c.status.in_(ACTIVE_STATUSES))
-        return found[-1] if found else None
-
     # -- windows -------------------------------------------------------------
 
     def add_window(self, record: WindowRecord) -> int:
@@ -434,25 +283,6 @@ class Store(AccessTables, JournalTables, LotTables, ReviewTables):
             return [calibration_from_row(row) for row in conn.execute(query).mappings()]
 
     # -- plumbing ------------------------------------------------------------
-
-    def _runs(self, *conditions: Any) -> list[dict[str, Any]]:
-        query = select(runs).where(*conditions).order_by(runs.c.id)
-        slots = (
-            select(run_slots)
-            .where(run_slots.c.run_id.in_(select(runs.c.id).where(*conditions)))
-            .order_by(run_slots.c.slot)
-        )
-        with self._read("read runs") as conn:
-            found = {row["id"]: {**row, "slots": []} for row in conn.execute(query).mappings()}
-            for slot in conn.execute(slots).mappings():
-                entry = dict(slot)
-                found[entry.pop("run_id")]["slots"].append(entry)
-        return list(found.values())
-
-    def _update_run(self, run_id: int, values: dict[str, Any], action: str) -> None:
-        with self._write(action) as conn:
-            if conn.execute(update(runs).where(runs.c.id == run_id).values(values)).rowcount == 0:
-                raise StoreError(f"unknown run {run_id}")
 
 
 def _check_writable(engine: Engine) -> None:

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from tests.service.store.test_store import PROFILES, calibration
 from turncal.service.cli import app
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 runner = CliRunner()
 
@@ -157,9 +158,9 @@ def test_raw_samples_are_kept_with_their_hash(tmp_path: Path) -> None:
     store = Store.open(db)
     (run,) = store.runs()
     store.close()
-    raw = Path(run["raw_path"])
+    raw = Path(run.raw_path)
     assert raw.parent == tmp_path / "raw"
-    assert hashlib.sha256(raw.read_bytes()).hexdigest() == run["raw_sha256"]
+    assert hashlib.sha256(raw.read_bytes()).hexdigest() == run.raw_sha256
     with np.load(raw) as arrays:
         counter = arrays["slot1/counter"]
         assert arrays["slot1/angular_rate"].shape == (len(counter), 3)
@@ -170,7 +171,9 @@ def test_show_lists_a_unit_whose_only_version_failed(tmp_path: Path) -> None:
     db = tmp_path / "db.sqlite"
     with Store.open(db) as store:
         store.add_unit("S-FAIL", "SIM-IMU", "L-1")
-        run_id = store.create_run("st", PROFILES, "ab12", {}, [(1, "S-FAIL", "L-1", "SIM-IMU")])
+        run_id = store.create_run(
+            "st", PROFILES, "ab12", {}, [SlotRequest(1, "S-FAIL", "L-1", "SIM-IMU")]
+        )
         failures = [{"check": "accel.b.x", "message": "accel.b.x outside"}]
         record = calibration("S-FAIL", run_id, [])
         store.add_calibration(dataclasses.replace(record, passed=False, failures=failures))

@@ -13,13 +13,15 @@ import pytest
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.fieldbus import FieldbusServers
 from turncal.drivers.sim.servers import ImuFormat, SimServers
-from turncal.service.plans.profiles import load_profile
+from turncal.service.plans.design import accept_plan
+from turncal.service.plans.search_path import load_profile
 from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers
-from turncal.service.station.runner import RunError, RunResult, SlotRequest, execute_run
-from turncal.service.station.sequencer import Progress
+from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
+from turncal.service.station.sequencer import Progress, RunHooks
 from turncal.service.station.simulated_bench import build_bench
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 SERIALS = {1: "0388A1F2", 2: "0100012345"}
 FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
@@ -58,13 +60,10 @@ def faulting_run(store: Store, driver: str, url_of: str, inject: Inject) -> RunR
 
         try:
             return await execute_run(
-                config,
-                store,
-                drivers.turntable,
-                drivers.imus,
+                RunContext(config, drivers, store),
                 [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()],
-                [load_profile("accel-24")],
-                on_progress=react,
+                accept_plan([load_profile("accel-24")], config),
+                RunHooks(progress=react),
             )
         except RunError as error:
             return error
@@ -105,8 +104,8 @@ def test_a_drive_fault_stops_the_table_and_fails_the_run(
     result = faulting_run(store, driver, url_of, inject)
     assert isinstance(result, RunError)
     (run,) = store.runs()
-    assert run["status"] == "failed"
+    assert run.status == "failed"
     code = f"0x{OVERLOAD:04X}" if driver == "modbus-az" else f"0x{MOTOR_BLOCKED:04X}"
-    assert reason in run["reason"] and code in run["reason"], run["reason"]
+    assert reason in run.reason and code in run.reason, run.reason
     for slot in SERIALS:  # the windows of steps 1-4 were committed and stay
-        assert [w.step_index for w in store.windows(run["id"], slot=slot)] == [1, 2, 3, 4]
+        assert [w.step_index for w in store.windows(run.id, slot=slot)] == [1, 2, 3, 4]

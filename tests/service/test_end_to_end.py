@@ -8,8 +8,10 @@ import pytest
 from tests.conftest import sim_station
 from tests.service.calibration_helpers import calibrate, normalised_errors
 from turncal.service.calibration.calibrate import solve_windows
+from turncal.service.plans.design import PlanRefused
 from turncal.service.station.runner import RunError, solve_run
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 QUICK = ("accel-24", "gyro-quick")
 
@@ -21,7 +23,7 @@ def test_two_slots_recover_truth_within_4_sigma(store: Store) -> None:
     assert np.max(np.abs(errors)) < 4.0
     windows = store.windows(result.run_id)
     assert len(windows) == 2 * (24 + 6)
-    assert store.run(result.run_id)["status"] == "completed"
+    assert store.run(result.run_id).status == "completed"
 
 
 def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
@@ -82,13 +84,13 @@ def test_resolving_makes_version_2_and_keeps_version_1(store: Store) -> None:
 def test_busy_table_is_refused(store: Store) -> None:
     station = sim_station(1)
     store.add_unit("0388A1F2", "P-1", "LOT-T")
-    busy = store.create_run(station.name, [], "", {}, [(1, "0388A1F2", "LOT-T", "P-1")])
+    busy = store.create_run(station.name, [], "", {}, [SlotRequest(1, "0388A1F2", "LOT-T", "P-1")])
     store.set_run_status(busy, "running")
     with pytest.raises(RunError, match=f"table busy: run {busy} is running"):
         calibrate(station, store, ["0388A1F2"], QUICK)
 
 
 def test_gyro_only_plan_is_refused_before_anything_moves(store: Store) -> None:
-    with pytest.raises(RunError, match="accel: no windows in the plan"):
+    with pytest.raises(PlanRefused, match="accel: no windows in the plan"):
         calibrate(sim_station(1), store, ["0388A1F2"], ("gyro-quick",))
     assert store.runs() == []

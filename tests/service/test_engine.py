@@ -8,6 +8,7 @@ bench. Runs use the short plan of tests/service/test_sequencer_pause.py.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import os
 import subprocess
@@ -24,6 +25,7 @@ from tests.conftest import sim_station
 from tests.service.test_sequencer_pause import HANG_S, SHORT_PLAN, write_short_plan
 from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.plans.profiles import parse_profile
+from turncal.service.plans.search_path import Folder, SearchPath
 from turncal.service.plans.station_file import StationConfig, parse_station
 from turncal.service.station.connections import build_drivers
 from turncal.service.station.engine import (
@@ -32,12 +34,11 @@ from turncal.service.station.engine import (
     InvalidState,
     RunEngine,
     StartRefused,
-    StartRequest,
     TableBusy,
     UnknownRun,
 )
-from turncal.service.station.runner import SlotRequest
 from turncal.service.store import Store
+from turncal.service.store.runs import RunRequest, SlotRequest
 
 SERIALS = {1: "0388A1F2", 2: "0388B7C4"}
 UNIT = {1: SERIALS[1]}  # one unit in slot 1: the runs that need no second slot
@@ -49,9 +50,9 @@ CRASHED = 17  # exit status of a child process that crashed on purpose
 ROOT = Path(__file__).resolve().parents[2]  # the repository: the child imports these tests
 
 
-def request(serials: dict[int, str], lot: str = "L-ENGINE", part: str = PART) -> StartRequest:
-    slots = [SlotRequest(slot, serial) for slot, serial in sorted(serials.items())]
-    return StartRequest(slots, PLAN, lot, part)
+def request(serials: dict[int, str], lot: str = "L-ENGINE", part: str = PART) -> RunRequest:
+    slots = tuple(SlotRequest(slot, serial, lot, part) for slot, serial in sorted(serials.items()))
+    return RunRequest(slots, tuple(PLAN), lot, part)
 
 
 def new_engine(
@@ -66,7 +67,12 @@ def new_engine(
     profiles = folder / "profiles"
     write_short_plan(profiles)
     drivers = build_drivers(station, serials)
-    return RunEngine(station, store, drivers, profile_dir=profiles, parts_dir=parts_dir)
+    shipped = SearchPath.of(environ={})
+    search = SearchPath(
+        (Folder(profiles, "test"),),
+        shipped.part_folders if parts_dir is None else (Folder(parts_dir, "test"),),
+    )
+    return RunEngine(station, store, drivers, search=search)
 
 
 @asynccontextmanager
@@ -125,7 +131,7 @@ async def until_ended(engine: RunEngine, run_id: int) -> dict[str, Any]:
 
 async def run_to_end(engine: RunEngine, serials: dict[int, str]) -> dict[str, Any]:
     view, _ = await engine.start_run(request(serials), ACTOR)
-    return await until_ended(engine, view["id"])
+    return await until_ended(engine, view.id)
 
 
 # -- a run ---------------------------------------------------------------------
@@ -139,29 +145,27 @@ def test_a_run_completes_and_every_event_is_journaled(store: Store, tmp_path: Pa
                 started, created = await engine.start_run(request(SERIALS), ACTOR)
                 while [e.kind for e in seen].count("calibration") < len(SERIALS):
                     seen.append(await next_event(events, lambda _: True))
-            return started, created, await until_ended(engine, started["id"]), seen
+            return started, created, await until_ended(engine, started.id), seen
 
     started, created, view, seen = asyncio.run(body())
-    run_id = view["id"]
+    run_id = view.id
     assert created
-    assert (started["id"], started["status"], started["created_by"]) == (run_id, "queued", ACTOR)
-    assert (view["status"], view["lot"], view["part"]) == ("completed", "L-ENGINE", PART)
-    assert [profile["name"] for profile in view["profiles"]] == PLAN
-    progress = view["progress"]
-    assert (progress["step"], progress["steps"], progress["fraction"]) == (STEPS, STEPS, 1.0)
+    assert (started.id, started.status, started.created_by) == (run_id, "queued", ACTOR)
+    assert (view.status, view.lot, view.part) == ("completed", "L-ENGINE", PART)
+    assert [profile.name for profile in view.profiles] == PLAN
+    progress = view.progress
+    assert (progress.step, progress.steps, progress.fraction) == (STEPS, STEPS, 1.0)
     windows = store.windows(run_id)
-    for slot in view["slots"]:
-        assert (slot["status"], slot["reason"], slot["windows"]) == ("completed", None, STEPS)
-        (record,) = store.history(slot["serial"])
-        verdict = slot["calibration"]
-        assert verdict == {
-            "version": record.version,
-            "passed": record.passed,
-            "failures": record.failures,
-        }
-        assert isinstance(verdict["passed"], bool)
-        assert verdict["passed"] == (verdict["failures"] == [])
-        sequences = [w.sequence for w in windows if w.slot == slot["slot"]]
+    for slot in view.slots:
+        assert (slot.status, slot.reason, slot.windows) == ("completed", None, STEPS)
+        (record,) = store.history(slot.serial)
+        verdict = slot.calibration
+        assert verdict is not None
+        assert (verdict.version, verdict.passed) == (record.version, record.passed)
+        assert [dataclasses.asdict(f) for f in verdict.failures] == record.failures
+        assert isinstance(verdict.passed, bool)
+        assert verdict.passed == (verdict.failures == ())
+        sequences = [w.sequence for w in windows if w.slot == slot.slot]
         assert sequences == list(range(STEPS))
 
     journaled = [event for event in seen if event.id is not None]
@@ -195,12 +199,12 @@ def test_a_wrong_serial_fails_its_slot_and_the_other_completes(
             return await run_to_end(engine, asked)
 
     view = asyncio.run(body())
-    assert view["status"] == "completed"
-    first, second = view["slots"]
-    assert (first["status"], first["windows"]) == ("completed", STEPS)
-    assert first["calibration"] is not None
-    assert (second["status"], second["windows"], second["calibration"]) == ("failed", 0, None)
-    assert SERIALS[2] in second["reason"] and "WRONG-42" in second["reason"]
+    assert view.status == "completed"
+    first, second = view.slots
+    assert (first.status, first.windows) == ("completed", STEPS)
+    assert first.calibration is not None
+    assert (second.status, second.windows, second.calibration) == ("failed", 0, None)
+    assert SERIALS[2] in second.reason and "WRONG-42" in second.reason
     assert store.history("WRONG-42") == []
 
 
@@ -217,13 +221,13 @@ def test_a_unit_outside_its_part_limits_fails_its_verdict(store: Store, tmp_path
             return await run_to_end(engine, UNIT)
 
     view = asyncio.run(body())
-    assert view["status"] == "completed"
-    (slot,) = view["slots"]
-    assert slot["status"] == "completed"
-    verdict = slot["calibration"]
-    assert verdict["passed"] is False
-    assert [f["check"] for f in verdict["failures"]] == ["accel.b.x", "accel.b.y", "accel.b.z"]
-    assert all("outside [1000, 2000] mg" in f["message"] for f in verdict["failures"])
+    assert view.status == "completed"
+    (slot,) = view.slots
+    assert slot.status == "completed"
+    verdict = slot.calibration
+    assert verdict is not None and verdict.passed is False
+    assert [f.check for f in verdict.failures] == ["accel.b.x", "accel.b.y", "accel.b.z"]
+    assert all("outside [1000, 2000] mg" in f.message for f in verdict.failures)
     (record,) = store.history(UNIT[1])
     assert (record.part, record.limits_version, record.passed) == (PART, 3, False)
     assert store.active_version(UNIT[1]) is None
@@ -242,19 +246,19 @@ def test_a_second_start_on_a_busy_table_is_refused_with_the_running_id(
                 await engine.start_run(request(UNIT, lot="L-OTHER"), ACTOR)
             with pytest.raises(TableBusy) as jog:
                 await engine.jog("outer", 10.0, ACTOR)
-            assert [run["id"] for run in store.runs()] == [first["id"]]
-            await engine.abort(first["id"], ACTOR)
-            ended = await until_ended(engine, first["id"])
+            assert [run.id for run in store.runs()] == [first.id]
+            await engine.abort(first.id, ACTOR)
+            ended = await until_ended(engine, first.id)
             again, created = await engine.start_run(request(UNIT), ACTOR)
-            assert created and again["id"] != first["id"]
-            await engine.abort(again["id"], ACTOR)
-            await until_ended(engine, again["id"])
-            return first["id"], busy.value, jog.value, ended
+            assert created and again.id != first.id
+            await engine.abort(again.id, ACTOR)
+            await until_ended(engine, again.id)
+            return first.id, busy.value, jog.value, ended
 
     run_id, busy, jog, ended = asyncio.run(body())
     assert busy.run_id == run_id and f"run {run_id}" in str(busy)
     assert jog.run_id == run_id
-    assert ended["status"] == "aborted"
+    assert ended.status == "aborted"
 
 
 def test_a_retried_start_returns_the_same_run(store: Store, tmp_path: Path) -> None:
@@ -263,44 +267,60 @@ def test_a_retried_start_returns_the_same_run(store: Store, tmp_path: Path) -> N
             first, created = await engine.start_run(request(UNIT), ACTOR, "key-1")
             assert created
             retried, created = await engine.start_run(request(UNIT), ACTOR, "key-1")
-            assert (retried["id"], created) == (first["id"], False)
+            assert (retried.id, created) == (first.id, False)
             with pytest.raises(IdempotencyConflict) as conflict:
                 await engine.start_run(request(UNIT, lot="L-OTHER"), ACTOR, "key-1")
-            assert conflict.value.run_id == first["id"]
-            await engine.abort(first["id"], ACTOR)
-            await until_ended(engine, first["id"])
+            assert conflict.value.run_id == first.id
+            await engine.abort(first.id, ACTOR)
+            await until_ended(engine, first.id)
             after_end, created = await engine.start_run(request(UNIT), ACTOR, "key-1")
-            assert (after_end["id"], created) == (first["id"], False)
-            assert [run["id"] for run in store.runs()] == [first["id"]]
+            assert (after_end.id, created) == (first.id, False)
+            assert [run.id for run in store.runs()] == [first.id]
 
     asyncio.run(body())
 
 
 SLOTS = request(SERIALS).slots
-REFUSED: dict[str, tuple[StartRequest, str, object]] = {
+REFUSED: dict[str, tuple[RunRequest, str, object]] = {
     "unknown profile": (
-        StartRequest(SLOTS, ["no-such-profile"], "L", PART),
+        RunRequest(SLOTS, ("no-such-profile",), "L", PART),
         "profiles[0]",
         "no-such-profile",
     ),
     "profile path": (
-        StartRequest(SLOTS, [PLAN[0], f"profiles/{PLAN[1]}"], "L", PART),
+        RunRequest(SLOTS, (PLAN[0], f"profiles/{PLAN[1]}"), "L", PART),
         "profiles[1]",
         f"profiles/{PLAN[1]}",
     ),
     "unknown part": (request(SERIALS, part="NO-SUCH-PART"), "part", "NO-SUCH-PART"),
     "unknown slot": (request({9: "SERIAL-9"}), "slots[0].slot", 9),
     "slot twice": (
-        StartRequest([SlotRequest(1, "SERIAL-A"), SlotRequest(1, "SERIAL-B")], PLAN, "L", PART),
+        RunRequest(
+            (
+                SlotRequest(1, "SERIAL-A"),
+                SlotRequest(1, "SERIAL-B"),
+            ),
+            tuple(PLAN),
+            "L",
+            PART,
+        ),
         "slots[1].slot",
         1,
     ),
     "serial twice": (
-        StartRequest([SlotRequest(1, "SERIAL-A"), SlotRequest(2, "SERIAL-A")], PLAN, "L", PART),
+        RunRequest(
+            (
+                SlotRequest(1, "SERIAL-A"),
+                SlotRequest(2, "SERIAL-A"),
+            ),
+            tuple(PLAN),
+            "L",
+            PART,
+        ),
         "slots[1].serial",
         "SERIAL-A",
     ),
-    "no slots": (StartRequest([], PLAN, "L", PART), "slots", []),
+    "no slots": (RunRequest((), tuple(PLAN), "L", PART), "slots", []),
 }
 
 
@@ -334,7 +354,7 @@ def test_a_profile_name_never_reads_a_file_outside_the_profiles(
 
     async def body() -> StartRefused:
         with pytest.raises(StartRefused) as refused:
-            await engine.start_run(StartRequest(SLOTS, ["stray.yaml"], "L", PART), ACTOR)
+            await engine.start_run(RunRequest(SLOTS, ("stray.yaml",), "L", PART), ACTOR)
         return refused.value
 
     refused = asyncio.run(body())
@@ -350,24 +370,24 @@ def test_pause_resume_and_abort_follow_the_run_state(store: Store, tmp_path: Pat
         async with opened_engine(store, tmp_path, UNIT) as engine:
             async with engine.subscribe() as events:
                 view, _ = await engine.start_run(request(UNIT), ACTOR)
-                run_id = int(view["id"])
+                run_id = int(view.id)
                 await next_event(events, window_of(0))
                 with pytest.raises(
                     InvalidState, match=f"cannot resume run {run_id}: it is running"
                 ):
                     await engine.resume(run_id, ACTOR)
-                assert (await engine.pause(run_id, ACTOR))["status"] == "pausing"
-                assert (await engine.resume(run_id, ACTOR))["status"] == "running"  # cancelled
+                assert (await engine.pause(run_id, ACTOR)).status == "pausing"
+                assert (await engine.resume(run_id, ACTOR)).status == "running"  # cancelled
                 for sequence in (1, 2):  # a cancelled pause is not taken at the next checkpoints
                     reached = await next_event(events, window_or_pause(sequence))
                     assert reached.kind == "window"
-                assert (await engine.pause(run_id, ACTOR))["status"] == "pausing"
+                assert (await engine.pause(run_id, ACTOR)).status == "pausing"
                 await next_event(events, state_is("paused"))
                 with pytest.raises(InvalidState, match=f"cannot pause run {run_id}: it is paused"):
                     await engine.pause(run_id, ACTOR)
                 assert len(store.windows(run_id)) < STEPS
                 await engine.resume(run_id, ACTOR)
-            assert (await until_ended(engine, run_id))["status"] == "completed"
+            assert (await until_ended(engine, run_id)).status == "completed"
             for action in (engine.pause, engine.resume, engine.abort):
                 with pytest.raises(InvalidState, match=f"run {run_id}: it is completed"):
                     await action(run_id, ACTOR)
@@ -394,7 +414,7 @@ def test_stop_table_during_a_run_aborts_it_and_stops_the_table(
                 # stop in the gyro profile, where the table spins between and in its steps
                 await next_event(events, lambda e: e.kind == "window" and e.data["kind"] == "rate")
                 stopped = await engine.stop_table(ACTOR)
-            ended = engine.describe_run(view["id"])
+            ended = engine.describe_run(view.id)
             bench = engine.drivers.bench
             assert bench is not None and bench.commands[-1].name == "safe_stop"
             await until(
@@ -404,8 +424,8 @@ def test_stop_table_during_a_run_aborts_it_and_stops_the_table(
             return stopped, ended, engine.table_state()
 
     stopped, ended, at_rest = asyncio.run(body())
-    assert (ended["status"], ended["reason"]) == ("aborted", "aborted by request")
-    assert ended["slots"][0]["status"] == "failed"
+    assert (ended.status, ended.reason) == ("aborted", "aborted by request")
+    assert ended.slots[0].status == "failed"
     assert stopped["interlock_closed"] is False
     assert at_rest["interlock_closed"] is False
     assert store.history(UNIT[1]) == []
@@ -424,7 +444,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> CalibrationRecord:
             return await run_to_end(engine, UNIT)
 
     with Store.open(folder / "turncal.sqlite") as store:
-        assert asyncio.run(body(store))["status"] == "completed"
+        assert asyncio.run(body(store)).status == "completed"
         (record,) = store.history(UNIT[1])
     return record
 
@@ -443,7 +463,7 @@ async def resume_to_end(store: Store, folder: Path, run_id: int) -> tuple[list[i
     engine = new_engine(store, folder, UNIT)
     found = await engine.open()
     try:
-        status_at_open = store.run(run_id)["status"]
+        status_at_open = store.run(run_id).status
         await engine.resume(run_id, ACTOR)
         await until_ended(engine, run_id)
     finally:
@@ -457,7 +477,7 @@ def assert_resumed_after_committed(store: Store, run_id: int, before: list[Any])
     assert [w.sequence for w in after] == list(range(STEPS))
     (calibration,) = store.history(UNIT[1])
     assert calibration.window_ids == [w.id for w in after]
-    assert store.run(run_id)["status"] == "completed"
+    assert store.run(run_id).status == "completed"
 
 
 def test_a_run_stopped_with_the_service_resumes_after_its_committed_windows(
@@ -469,10 +489,10 @@ def test_a_run_stopped_with_the_service_resumes_after_its_committed_windows(
         async with opened_engine(store, tmp_path, UNIT) as engine, engine.subscribe() as events:
             view, _ = await engine.start_run(request(UNIT), ACTOR)
             await next_event(events, window_of(committed - 1))
-        return int(view["id"])
+        return int(view.id)
 
     run_id = asyncio.run(interrupted())
-    assert store.run(run_id)["status"] == "interrupted"
+    assert store.run(run_id).status == "interrupted"
     before = store.windows(run_id)
     assert committed <= len(before) < STEPS
     _, status_at_open = asyncio.run(resume_to_end(store, tmp_path, run_id))
@@ -494,7 +514,7 @@ def crash_after_window(store_path: str, folder: str, sequence: int) -> None:
             async with engine.subscribe() as events:
                 view, _ = await engine.start_run(request(UNIT), ACTOR)
                 await next_event(events, window_of(sequence))
-                print(view["id"], flush=True)
+                print(view.id, flush=True)
                 os._exit(CRASHED)
 
     asyncio.run(start())
@@ -528,7 +548,7 @@ def test_a_run_left_running_by_a_crash_is_found_interrupted_and_resumed(
     path = tmp_path / "turncal.sqlite"
     run_id = crashed_run(path, tmp_path, sequence=1)
     with Store.open(path) as store:
-        assert store.run(run_id)["status"] == "running"
+        assert store.run(run_id).status == "running"
         before = store.windows(run_id)
         assert 2 <= len(before) < STEPS
         found, status_at_open = asyncio.run(resume_to_end(store, tmp_path, run_id))

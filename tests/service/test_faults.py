@@ -7,11 +7,14 @@ import pytest
 
 from tests.conftest import sim_station
 from turncal.drivers.sim import SimBench
-from turncal.service.plans.profiles import load_profile
-from turncal.service.station.runner import RunError, SlotRequest, execute_run
-from turncal.service.station.sequencer import Progress
+from turncal.service.plans.design import accept_plan
+from turncal.service.plans.search_path import load_profile
+from turncal.service.station.connections import StationDrivers
+from turncal.service.station.runner import RunContext, RunError, execute_run
+from turncal.service.station.sequencer import Progress, RunControl, RunHooks
 from turncal.service.station.simulated_bench import build_bench
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 SERIAL = "0388A1F2"
 
@@ -30,21 +33,20 @@ def run_with(
 
     async def go() -> None:
         await execute_run(
-            station,
-            store,
-            bench.turntable(0.2),
-            {1: bench.imu(1)},
+            RunContext(
+                station, StationDrivers(bench.turntable(0.2), {1: bench.imu(1)}, bench), store
+            ),
             [SlotRequest(1, SERIAL, "L", "P")],
-            [load_profile("accel-24"), load_profile("gyro-quick")],
-            on_progress=lambda progress: react(bench, progress, abort),
-            abort=abort,
+            accept_plan([load_profile("accel-24"), load_profile("gyro-quick")], station),
+            RunHooks(progress=lambda progress: react(bench, progress, abort)),
+            RunControl(abort=abort),
         )
 
     with pytest.raises(RunError) as failure:
         asyncio.run(go())
     (run,) = store.runs()
-    assert str(run["id"]) in str(failure.value)
-    return bench, run["id"]
+    assert str(run.id) in str(failure.value)
+    return bench, run.id
 
 
 def test_abort_stops_the_table_and_keeps_committed_windows(store: Store) -> None:
@@ -54,7 +56,7 @@ def test_abort_stops_the_table_and_keeps_committed_windows(store: Store) -> None
 
     bench, run_id = run_with(store, react)
     run = store.run(run_id)
-    assert (run["status"], run["reason"]) == ("aborted", "aborted by request")
+    assert (run.status, run.reason) == ("aborted", "aborted by request")
     assert [w.step_index for w in store.windows(run_id)] == [1, 2, 3]
     assert bench.commands[-1].name == "safe_stop"
     assert store.history(SERIAL) == []
@@ -71,7 +73,7 @@ def test_interlock_fault_while_recording_fails_the_run_with_its_reason(store: St
 
     bench, run_id = run_with(store, react)
     run = store.run(run_id)
-    assert run["status"] == "failed" and "interlock fault during a window" in run["reason"]
+    assert run.status == "failed" and "interlock fault during a window" in run.reason
     assert [w.step_index for w in store.windows(run_id)] == [1]
     assert bench.commands[-1].name == "safe_stop"
 
@@ -83,9 +85,9 @@ def test_lost_link_times_out_and_says_so(store: Store) -> None:
 
     _, run_id = run_with(store, react)
     run = store.run(run_id)
-    assert run["status"] == "failed"
-    assert "TurntableTimeout: no reply from the table within 0.2 s" in run["reason"]
-    assert "safe stop failed" in run["reason"]
+    assert run.status == "failed"
+    assert "TurntableTimeout: no reply from the table within 0.2 s" in run.reason
+    assert "safe stop failed" in run.reason
     assert [w.step_index for w in store.windows(run_id)] == [1, 2]
 
 
@@ -100,6 +102,6 @@ def test_safe_stop_is_delivered_when_the_link_returns(store: Store) -> None:
 
     bench, run_id = run_with(store, react, safe_stop_retry_s=5.0)
     run = store.run(run_id)
-    assert run["status"] == "failed" and "no reply from the table" in run["reason"]
-    assert "safe stop failed" not in run["reason"]
+    assert run.status == "failed" and "no reply from the table" in run.reason
+    assert "safe stop failed" not in run.reason
     assert bench.commands[-1].name == "safe_stop"

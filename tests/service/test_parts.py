@@ -11,16 +11,27 @@ import yaml
 from turncal.drivers.sim.imu_model import ImuTruth, parameter_truth
 from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
 from turncal.service.calibration.units import report_value
-from turncal.service.plans.parts import (
-    PARAMETER_NAMES,
-    PARTS_DIR,
-    PartError,
-    PartLimits,
-    known_parts,
-    load_part,
-)
+from turncal.service.plans.parts import PARAMETER_NAMES, PartError, PartLimits
+from turncal.service.plans.search_path import Folder, SearchPath, shipped_folder
 
 MG = 9.80665e-3  # m/s^2
+
+
+def search(folder: Path | None) -> SearchPath:
+    """The part limits of ``folder`` alone, or the shipped ones."""
+    return (
+        SearchPath.of(environ={}) if folder is None else SearchPath((), (Folder(folder, "test"),))
+    )
+
+
+def load_part(part: str, folder: Path | None = None) -> PartLimits:
+    return search(folder).part(part)
+
+
+def known_parts(folder: Path | None = None) -> list[str]:
+    return [found.name for found in search(folder).parts()]
+
+
 DEG_PER_HOUR = math.radians(1.0) / 3600.0  # rad/s
 
 LIMITS: dict[str, Any] = {
@@ -111,7 +122,7 @@ def test_shipped_sim_imu_loads_and_covers_every_parameter() -> None:
     assert part.limits_version >= 1
     assert list(part.params) == list(PARAMETER_NAMES)
     assert all(low < 0 < high for low, high in part.params.values())
-    assert PARTS_DIR.name == "parts"
+    assert shipped_folder("turncal.profiles.parts").name == "parts"
 
 
 def test_shipped_sim_imu_passes_simulated_truths() -> None:
@@ -310,7 +321,9 @@ def test_invalid_part_files_are_refused_naming_file_field_and_value(
 
 def test_an_unknown_part_names_the_file_and_the_known_parts(tmp_path: Path) -> None:
     write_part(tmp_path, LIMITS)
-    with pytest.raises(PartError, match=r"NOPE\.yaml: unknown part 'NOPE'.*known parts: TEST-1"):
+    with pytest.raises(
+        PartError, match=r"unknown part 'NOPE': no NOPE\.yaml in .*known parts: TEST-1"
+    ):
         load_part("NOPE", tmp_path)
 
 

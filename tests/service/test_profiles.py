@@ -10,17 +10,15 @@ import numpy as np
 import pytest
 
 from turncal.service.plans.profiles import (
-    PROFILE_DIR,
     ProfileError,
     RateStep,
     StaticStep,
-    available_profiles,
     check_limits,
-    load_profile,
     parse_profile,
     predict_step_durations,
     profile_summary,
 )
+from turncal.service.plans.search_path import SearchPath, load_profile, shipped_folder
 from turncal.service.plans.station_file import AxisLimits, TableLimits
 
 
@@ -64,7 +62,7 @@ def test_shipped_profiles_load(name: str, static: int, rate: int, dwell: float) 
     assert summary["total_dwell_s"] == pytest.approx(dwell * (static + rate))
     assert all(step.dwell_s == dwell for step in profile.steps)
     assert check_limits(profile, TableLimits()) == []
-    assert load_profile(PROFILE_DIR / f"{name}.yaml").hash == profile.hash
+    assert load_profile(shipped_folder("turncal.profiles") / f"{name}.yaml").hash == profile.hash
 
 
 def test_paper_accel_72_steps_all_axes_by_5_deg() -> None:
@@ -226,7 +224,7 @@ def test_unknown_name_lists_available() -> None:
     with pytest.raises(ProfileError) as caught:
         load_profile("no-such-profile")
     for name in ("paper-accel-72", "paper-gyro-21", "accel-24", "gyro-quick"):
-        assert name in available_profiles()
+        assert name in [found.name for found in SearchPath.of(environ={}).profiles()]
         assert name in str(caught.value)
 
 

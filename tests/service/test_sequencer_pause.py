@@ -16,18 +16,15 @@ import pytest
 from tests.conftest import sim_station
 from turncal.drivers.sim import SimBench
 from turncal.drivers.turntable import AxesReading
-from turncal.service.plans.profiles import Profile, RateStep, load_profile, predict_step_durations
+from turncal.service.plans.design import CheckedPlan, accept_plan
+from turncal.service.plans.profiles import Profile, RateStep, load_profile_file
 from turncal.service.plans.station_file import StationConfig
-from turncal.service.station.runner import (
-    RunError,
-    RunResult,
-    SlotRequest,
-    carry_out_run,
-    register_run,
-)
+from turncal.service.station.connections import StationDrivers
+from turncal.service.station.runner import RunContext, RunError, RunResult, carry_out_run, queue_run
 from turncal.service.station.sequencer import Progress, RunControl, RunHooks
 from turncal.service.station.simulated_bench import build_bench
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 SERIAL = "0388A1F2"
 HANG_S = 120.0  # a wait this long has hung: fail instead of waiting on
@@ -66,7 +63,7 @@ def write_short_plan(folder: Path) -> list[str]:
 
 
 def short_plan(folder: Path) -> list[Profile]:
-    return [load_profile(folder / f"{name}.yaml") for name in write_short_plan(folder)]
+    return [load_profile_file(folder / f"{name}.yaml") for name in write_short_plan(folder)]
 
 
 @dataclass
@@ -105,29 +102,29 @@ class Setup:
     station: StationConfig
     bench: SimBench
     run_id: int
-    profiles: list[Profile]
+    plan: CheckedPlan
 
     @property
     def steps(self) -> int:
-        return sum(len(profile.steps) for profile in self.profiles)
+        return self.plan.steps
 
     def first_rate_step(self) -> int:
         """The 1-based number of the plan's first rate step."""
-        steps = [step for profile in self.profiles for step in profile.steps]
+        steps = [step for profile in self.plan.profiles for step in profile.steps]
         return next(n for n, step in enumerate(steps, 1) if isinstance(step, RateStep))
 
     def longest_step_s(self) -> float:
         """The longest predicted step (sim s)."""
-        limits = self.station.turntable.limits
-        return max(max(predict_step_durations(p, limits)) for p in self.profiles)
+        return max(self.plan.predicted_s)
 
 
 def prepare(store: Store, folder: Path) -> Setup:
     station = sim_station(1)
-    profiles = short_plan(folder)
+    plan = accept_plan(short_plan(folder), station)
     bench = build_bench(station, {1: SERIAL})
-    run_id = register_run(store, station, [SlotRequest(1, SERIAL, "L", "P")], profiles)
-    return Setup(station, bench, run_id, profiles)
+    context = RunContext(station, StationDrivers(bench.turntable(), {}, bench), store)
+    run_id = queue_run(context, [SlotRequest(1, SERIAL, "L", "P")], plan)
+    return Setup(station, bench, run_id, plan)
 
 
 async def carry_out(
@@ -139,16 +136,9 @@ async def carry_out(
     await table.connect()
     await imu.connect()
     try:
+        context = RunContext(setup.station, StationDrivers(table, {1: imu}, setup.bench), store)
         return await carry_out_run(
-            setup.station,
-            store,
-            table,
-            {1: imu},
-            setup.run_id,
-            setup.profiles,
-            hooks=hooks,
-            control=control,
-            skip_steps=skip_steps,
+            context, setup.run_id, setup.plan, hooks, control, skip_steps=skip_steps
         )
     finally:
         await imu.close()
@@ -217,7 +207,7 @@ def test_a_pause_is_taken_at_the_next_checkpoint_at_rest_and_resumed(
     assert [w.sequence for w in windows] == list(range(setup.steps))
     assert [w.step_index for w in windows] == list(range(1, setup.steps + 1))
     assert [w.id for w in windows[:pause_step]] == at_pause
-    assert store.run(setup.run_id)["status"] == "completed"
+    assert store.run(setup.run_id).status == "completed"
     assert list(result.calibrations) == [1]
 
 
@@ -245,8 +235,8 @@ def test_abort_while_paused_stops_the_table_safely(store: Store, tmp_path: Path)
 
     readings, interlock_closed = asyncio.run(go())
     run = store.run(setup.run_id)
-    assert (run["status"], run["reason"]) == ("aborted", "aborted by request")
-    assert run["slots"][0]["status"] == "failed"
+    assert (run.status, run.reason) == ("aborted", "aborted by request")
+    assert run.slots[0].status == "failed"
     assert setup.bench.commands[-1].name == "safe_stop"
     assert interlock_closed is False
     assert all(reading.rate_deg_s == (0.0, 0.0, 0.0) for reading in readings)
@@ -269,5 +259,5 @@ def test_skipped_steps_are_not_run_and_sequences_continue(store: Store, tmp_path
     assert [w.sequence for w in windows] == list(range(skip, setup.steps))
     assert [w.step_index for w in windows] == list(range(skip + 1, setup.steps + 1))
     assert trace.steps == list(range(skip + 1, setup.steps + 1))
-    assert store.run(setup.run_id)["status"] == "completed"
+    assert store.run(setup.run_id).status == "completed"
     assert result.calibrations[1].window_ids == [w.id for w in windows]

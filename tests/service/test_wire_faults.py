@@ -8,14 +8,16 @@ import numpy as np
 from turncal.drivers.sim import SimBench
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.servers import ImuFormat, ServerUrls, SimServers
-from turncal.service.plans.profiles import load_profile
+from turncal.service.plans.design import accept_plan
+from turncal.service.plans.search_path import load_profile
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers
-from turncal.service.station.runner import RunError, RunResult, SlotRequest, execute_run
-from turncal.service.station.sequencer import Progress
+from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
+from turncal.service.station.sequencer import Progress, RunHooks
 from turncal.service.station.simulated_bench import bench_truths, build_bench
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 SERIALS = {1: "0388A1F2", 2: "0100012345"}
 FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
@@ -44,13 +46,10 @@ def run_over_wire(
         drivers = build_drivers(config, SERIALS)
         try:
             return await execute_run(
-                config,
-                store,
-                drivers.turntable,
-                drivers.imus,
+                RunContext(config, drivers, store),
                 [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()],
-                [load_profile("accel-24"), load_profile("gyro-quick")],
-                on_progress=None if react is None else lambda p: react(bench, faults, p),
+                accept_plan([load_profile("accel-24"), load_profile("gyro-quick")], config),
+                RunHooks(progress=None if react is None else lambda p: react(bench, faults, p)),
             )
         except RunError as error:
             return error
@@ -96,9 +95,9 @@ def test_dropped_table_link_stops_the_run_and_the_table_is_stopped_on_return(
     bench, result = run_over_wire(store, Faults(), react)
     assert isinstance(result, RunError)
     (run,) = store.runs()
-    assert run["status"] == "failed"
-    assert "link lost" in run["reason"] or "no reply" in run["reason"], run["reason"]
-    assert [w.step_index for w in store.windows(run["id"], slot=1)] == [1, 2, 3, 4]
+    assert run.status == "failed"
+    assert "link lost" in run.reason or "no reply" in run.reason, run.reason
+    assert [w.step_index for w in store.windows(run.id, slot=1)] == [1, 2, 3, 4]
     # :M:O ALL then :I:O on the returned link: every axis to rest, interlock open.
     after = [(c.name, c.args) for c in bench.commands if c.sim_time_s > dropped[0]]
     assert after[-2:] == [("run_at", (0.0, 0.0, 0.0)), ("open_interlock", ())], after

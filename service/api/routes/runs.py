@@ -12,11 +12,12 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from turncal.service.api import API_PREFIX, EngineDep
 from turncal.service.api.auth import StationKey, TechnicianKey, note_audit
-from turncal.service.api.models import ROW_ID_MAX, RunView, StartRun, WindowView
+from turncal.service.api.models import ROW_ID_MAX, StartRun, WindowView
 from turncal.service.api.problems import problem_responses
-from turncal.service.station.engine import Event, RunEngine, StartRequest
-from turncal.service.station.runner import SlotRequest
-from turncal.service.store.store import TERMINAL_STATUSES, RunStatus
+from turncal.service.station.engine import Event, RunEngine
+from turncal.service.station.run_view import RunView
+from turncal.service.store.lifecycle import TERMINAL_STATUSES, RunStatus
+from turncal.service.store.runs import RunRequest, SlotRequest
 
 router = APIRouter(prefix=API_PREFIX, tags=["runs"])
 
@@ -33,8 +34,8 @@ def event_message(event: Event) -> ServerSentEvent:
     )
 
 
-def state_message(view: dict[str, Any]) -> ServerSentEvent:
-    return ServerSentEvent(event="state", data=RunView.model_validate(view).model_dump(mode="json"))
+def state_message(view: RunView) -> ServerSentEvent:
+    return ServerSentEvent(event="state", data=dataclasses.asdict(view))
 
 
 @router.post(
@@ -61,18 +62,18 @@ async def start_run(
             description="A retry with the same key and body returns the same run.",
         ),
     ] = None,
-) -> dict[str, Any]:
+) -> RunView:
     """Start a run on the table (409 while another run holds it)."""
-    start = StartRequest(
-        slots=[SlotRequest(s.slot, s.serial, body.lot, body.part) for s in body.slots],
-        profiles=list(body.profiles),
+    start = RunRequest(
+        slots=tuple(SlotRequest(s.slot, s.serial, body.lot, body.part) for s in body.slots),
+        profiles=tuple(body.profiles),
         lot=body.lot,
         part=body.part,
     )
     view, created = await engine.start_run(start, principal.name, idempotency_key)
-    note_audit(request, run_id=view["id"])
+    note_audit(request, run_id=view.id)
     response.status_code = 201 if created else 200
-    response.headers["Location"] = request.url_for("get_run", run_id=view["id"]).path
+    response.headers["Location"] = request.url_for("get_run", run_id=view.id).path
     return view
 
 
@@ -83,7 +84,7 @@ async def list_runs(
     status: RunStatus | None = None,
     lot: Annotated[str | None, Query(max_length=64)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-) -> list[dict[str, Any]]:
+) -> list[RunView]:
     """Runs, newest first."""
     return engine.list_runs(status, lot, limit)
 
@@ -91,7 +92,7 @@ async def list_runs(
 @router.get(
     "/runs/{run_id}", response_model=RunView, responses=problem_responses(401, 403, 404, 422)
 )
-async def get_run(run_id: RunId, engine: EngineDep, _: StationKey) -> dict[str, Any]:
+async def get_run(run_id: RunId, engine: EngineDep, _: StationKey) -> RunView:
     """A run's state, step, progress, ETA and per-slot status."""
     return engine.describe_run(run_id)
 
@@ -111,19 +112,19 @@ COMMAND_RESPONSES = problem_responses(401, 403, 404, 409, 422)
 
 
 @router.post("/runs/{run_id}/pause", response_model=RunView, responses=COMMAND_RESPONSES)
-async def pause_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> dict[str, Any]:
+async def pause_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> RunView:
     """Pause at the next window boundary."""
     return await engine.pause(run_id, principal.name)
 
 
 @router.post("/runs/{run_id}/resume", response_model=RunView, responses=COMMAND_RESPONSES)
-async def resume_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> dict[str, Any]:
+async def resume_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> RunView:
     """Continue a paused or interrupted run from its last committed window."""
     return await engine.resume(run_id, principal.name)
 
 
 @router.post("/runs/{run_id}/abort", response_model=RunView, responses=COMMAND_RESPONSES)
-async def abort_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> dict[str, Any]:
+async def abort_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> RunView:
     """Abort: the table is brought to a safe stop."""
     return await engine.abort(run_id, principal.name)
 
@@ -169,11 +170,11 @@ async def run_stream(engine: RunEngine, run_id: int) -> AsyncIterator[ServerSent
 
         forwarder = asyncio.create_task(forward())
         try:
-            terminal = view["status"] in TERMINAL_STATUSES
+            terminal = view.status in TERMINAL_STATUSES
             while not (terminal and released(engine, run_id)):
                 event = await next_event(pending)
                 if event is None:
-                    terminal = engine.describe_run(run_id)["status"] in TERMINAL_STATUSES
+                    terminal = engine.describe_run(run_id).status in TERMINAL_STATUSES
                     continue
                 yield event_message(event)
                 if event.kind == "state":

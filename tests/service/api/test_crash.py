@@ -23,10 +23,10 @@ from typing import Any
 import httpx
 
 from turncal.service.sim.demo import SimulatorProcess, demo_station
-from turncal.service.station.runner import SlotRequest
 from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
 from turncal.service.store.keys import issue_key
+from turncal.service.store.runs import SlotRequest
 
 SPEED = 50.0
 SERIALS = {1: "0000C001", 2: "0000C002"}
@@ -101,7 +101,7 @@ def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Pat
             process.wait(30)
         with Store.open(db) as store:
             before = store.windows(run_id)
-            assert store.run(run_id)["status"] == "running"
+            assert store.run(run_id).status == "running"
         with serve(station, db, simulator.where) as (process, ready):
             assert ready["interrupted"] == [run_id]
             with httpx.Client(base_url=ready["url"], headers=_bearer(technician_key)) as tech:

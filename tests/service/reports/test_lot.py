@@ -20,8 +20,7 @@ import yaml
 
 from turncal.drivers.sim.imu_model import ImuTruth, parameter_truth
 from turncal.service.calibration.records import CalibrationRecord
-from turncal.service.plans.parts import PARTS_DIR
-from turncal.service.plans.profiles import load_profile
+from turncal.service.plans.search_path import load_profile, shipped_folder
 from turncal.service.reports.lot import (
     MIN_OUTLIER_COUNT,
     LotReport,
@@ -37,6 +36,7 @@ from turncal.service.sim.lot import (
     simulated_record,
 )
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 MG = 9.80665e-3  # m/s^2
 DEG_PER_HOUR = math.pi / 180 / 3600  # rad/s
@@ -67,7 +67,9 @@ APPROVERS = ("alice", "bob")
 
 
 def part_file(part: str = PART) -> dict[str, Any]:
-    data: dict[str, Any] = yaml.safe_load((PARTS_DIR / f"{part}.yaml").read_text("utf-8"))
+    data: dict[str, Any] = yaml.safe_load(
+        (shipped_folder("turncal.profiles.parts") / f"{part}.yaml").read_text("utf-8")
+    )
     return data
 
 
@@ -248,9 +250,7 @@ def test_notes_say_why_a_unit_failed_or_was_not_calibrated(
         for check in expected_failures(overrides):
             subject = check.split(".")[1] if check.startswith("residual_rms.") else check
             assert subject in note
-    slot_reasons = {
-        slot["serial"]: slot["reason"] for run in store.runs(lot=LOT) for slot in run["slots"]
-    }
+    slot_reasons = {slot.serial: slot.reason for run in store.runs(lot=LOT) for slot in run.slots}
     for index in range(COUNT - UNCALIBRATED, COUNT):
         line = lines[f"{LOT}-{index:04d}"]
         assert line.status == "not calibrated" and line.calibration is None
@@ -262,8 +262,10 @@ def test_a_requeued_unit_keeps_the_reason_of_its_failed_slot(store: Store) -> No
     units = add_simulated_lot(store, "L-AGAIN", 4, seed=2, uncalibrated=1)
     waiting = units[-1].serial
     (failed_run,) = store.runs(lot="L-AGAIN")
-    reason = next(slot["reason"] for slot in failed_run["slots"] if slot["serial"] == waiting)
-    store.create_run("SIM-A", [], "", {}, [(1, waiting, "L-AGAIN", PART)])  # queued again
+    reason = next(slot.reason for slot in failed_run.slots if slot.serial == waiting)
+    store.create_run(
+        "SIM-A", [], "", {}, [SlotRequest(1, waiting, "L-AGAIN", PART)]
+    )  # queued again
     line = next(line for line in build_lot_report(store, "L-AGAIN").units if line.serial == waiting)
     assert line.status == "not calibrated"
     assert reason in line.note
@@ -409,9 +411,7 @@ def test_header_names_stations_profiles_approvers_dates_and_limits(
     store, units = main_lot
     records = stored_versions(store, [unit.serial for unit in units])
     assert main_report.lot == LOT and main_report.part == PART
-    assert main_report.stations == sorted(
-        {store.run(record.run_id)["station"] for record in records}
-    )
+    assert main_report.stations == sorted({store.run(record.run_id).station for record in records})
     assert len(main_report.stations) == 2
     assert main_report.profiles == sorted((name, load_profile(name).hash) for name in PROFILES)
     assert main_report.approvers == sorted(APPROVERS)
@@ -520,12 +520,16 @@ def test_a_lot_of_two_parts_is_an_error_naming_both(store: Store) -> None:
 
 def test_a_part_without_limits_reports_values_without_verdicts(store: Store) -> None:
     part, lot = "NO-LIMITS", "L-NL"
-    assert not (PARTS_DIR / f"{part}.yaml").exists()
+    assert not (shipped_folder("turncal.profiles.parts") / f"{part}.yaml").exists()
     serials = [f"NL-{index}" for index in range(5)]
     for serial in serials:
         store.add_unit(serial, part, lot)
     run_id = store.create_run(
-        "SIM-A", [], "", {}, [(slot, serial, lot, part) for slot, serial in enumerate(serials, 1)]
+        "SIM-A",
+        [],
+        "",
+        {},
+        [SlotRequest(slot, serial, lot, part) for slot, serial in enumerate(serials, 1)],
     )
     rng = np.random.default_rng(21)
     for serial in serials:

@@ -31,6 +31,7 @@ from turncal.service.reports import ReportFormat, report_filename
 from turncal.service.reports.render import lot_report
 from turncal.service.sim.lot import PART, SimulatedUnit, add_simulated_lot
 from turncal.service.store import Store
+from turncal.service.store.runs import SlotRequest
 
 MG = 9.80665e-3  # m/s^2
 DEG_PER_HOUR = math.pi / 180 / 3600  # rad/s
@@ -485,7 +486,7 @@ def recalibrate(store: Store, lot: str, unit: SimulatedUnit) -> None:
     """A second version of the unit in a new run of ``lot``, one sigma off the first."""
     assert unit.record is not None
     old = unit.record
-    run_id = store.create_run("SIM-A", [], "", {}, [(1, unit.serial, lot, PART)])
+    run_id = store.create_run("SIM-A", [], "", {}, [SlotRequest(1, unit.serial, lot, PART)])
     params = {
         name: ParameterEstimate(value.estimate + value.sigma, value.sigma)
         for name, value in old.params.items()

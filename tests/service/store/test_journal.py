@@ -12,8 +12,9 @@ from sqlalchemy.exc import DBAPIError
 
 from tests.service.store.test_store import PROFILES, count, raw_sql, window
 from turncal.service.store import Store, StoreError
+from turncal.service.store.runs import SlotRequest
 
-SLOTS = [(1, "S1", "L1", "IMU-A"), (2, "S2", "L1", "IMU-A")]
+SLOTS = [SlotRequest(1, "S1", "L1", "IMU-A"), SlotRequest(2, "S2", "L1", "IMU-A")]
 
 
 @pytest.fixture
@@ -95,7 +96,7 @@ def test_a_reused_idempotency_key_leaves_no_second_run(store: Store, db_path: Pa
     run_id = new_run(store, idempotency=("key-1", "hash-1"))
     with pytest.raises(StoreError, match="cannot create run on st1"):
         new_run(store, idempotency=("key-1", "hash-2"))
-    assert [run["id"] for run in store.runs()] == [run_id]
+    assert [run.id for run in store.runs()] == [run_id]
     assert count(db_path, "run_slots") == len(SLOTS)
     assert store.idempotent_run("key-1") == ("hash-1", run_id)
 
@@ -133,14 +134,14 @@ def test_slot_status_moves_with_its_reason(store: Store) -> None:
     run_id = new_run(store)
     store.set_slot_status(run_id, 1, "running")
     store.set_slot_status(run_id, 2, "failed", "slot 2: IMU reports serial X, expected S2")
-    slots = {slot["slot"]: slot for slot in store.run(run_id)["slots"]}
-    assert (slots[1]["status"], slots[1]["reason"]) == ("running", None)
-    assert (slots[2]["status"], slots[2]["reason"]) == (
+    slots = {slot.slot: slot for slot in store.run(run_id).slots}
+    assert (slots[1].status, slots[1].reason) == ("running", None)
+    assert (slots[2].status, slots[2].reason) == (
         "failed",
         "slot 2: IMU reports serial X, expected S2",
     )
     store.set_slot_status(run_id, 1, "completed")
-    assert store.run(run_id)["slots"][0]["status"] == "completed"
+    assert store.run(run_id).slots[0].status == "completed"
 
 
 def test_slot_status_refuses_unknown_statuses_and_slots(store: Store) -> None:
@@ -151,4 +152,4 @@ def test_slot_status_refuses_unknown_statuses_and_slots(store: Store) -> None:
         store.set_slot_status(run_id, 7, "running")
     with pytest.raises(StoreError, match=r"^run 999 has no slot 1$"):
         store.set_slot_status(999, 1, "running")
-    assert [slot["status"] for slot in store.run(run_id)["slots"]] == ["pending", "pending"]
+    assert [slot.status for slot in store.run(run_id).slots] == ["pending", "pending"]

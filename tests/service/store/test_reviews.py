@@ -13,6 +13,7 @@ from tests.service.store.test_store import PROFILES, calibration, count, raw_sql
 from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.store import Store, StoreError
 from turncal.service.store.reviews import ReviewAction
+from turncal.service.store.runs import SlotRequest
 
 SERIAL = "S1"
 
@@ -31,7 +32,7 @@ def store(db_path: Path) -> Iterator[Store]:
 
 @pytest.fixture
 def run_id(store: Store) -> int:
-    return store.create_run("st1", PROFILES, "ab12", {}, [(1, SERIAL, "L1", "IMU-A")])
+    return store.create_run("st1", PROFILES, "ab12", {}, [SlotRequest(1, SERIAL, "L1", "IMU-A")])
 
 
 def add_version(store: Store, run_id: int, passed: bool | None = True) -> CalibrationRecord:

@@ -18,8 +18,10 @@ from sqlalchemy.exc import DBAPIError
 from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
 from turncal.service.store import Store, StoreError, schema
 from turncal.service.store import store as store_module
+from turncal.service.store.lifecycle import RUN_STATUSES, TransitionRefused
+from turncal.service.store.runs import ProfileRef, RunSlot, SlotRequest
 
-PROFILES = [{"name": "static-24", "hash": "ab12"}]
+PROFILES = [ProfileRef("static-24", "ab12")]
 
 
 @pytest.fixture
@@ -38,7 +40,7 @@ def store(db_path: Path) -> Iterator[Store]:
 
 @pytest.fixture
 def run_id(store: Store) -> int:
-    slots = [(1, "S1", "L1", "IMU-A"), (2, "S2", "L1", "IMU-A")]
+    slots = [SlotRequest(1, "S1", "L1", "IMU-A"), SlotRequest(2, "S2", "L1", "IMU-A")]
     return store.create_run("st1", PROFILES, "ab12", {"speed": 1.0}, slots)
 
 
@@ -175,32 +177,18 @@ def test_units_are_added_updated_and_listed(store: Store) -> None:
 
 def test_create_run_queues_it_with_slots(store: Store, run_id: int) -> None:
     run = store.run(run_id)
-    assert run["status"] == "queued"
-    assert run["profiles"] == PROFILES
-    assert run["config"] == {"speed": 1.0}
-    assert run["started_at"] is None
-    assert run["slots"] == [
-        {
-            "slot": 1,
-            "serial": "S1",
-            "lot": "L1",
-            "part": "IMU-A",
-            "status": "pending",
-            "reason": None,
-        },
-        {
-            "slot": 2,
-            "serial": "S2",
-            "lot": "L1",
-            "part": "IMU-A",
-            "status": "pending",
-            "reason": None,
-        },
-    ]
+    assert run.status == "queued"
+    assert list(run.profiles) == PROFILES
+    assert run.config == {"speed": 1.0}
+    assert run.started_at is None
+    assert run.slots == (
+        RunSlot(1, "S1", "L1", "IMU-A", "pending", None),
+        RunSlot(2, "S2", "L1", "IMU-A", "pending", None),
+    )
 
 
 def test_create_run_with_unknown_unit_leaves_nothing(store: Store, db_path: Path) -> None:
-    slots = [(1, "S1", "L1", "IMU-A"), (2, "GHOST", "L1", "IMU-A")]
+    slots = [SlotRequest(1, "S1", "L1", "IMU-A"), SlotRequest(2, "GHOST", "L1", "IMU-A")]
     with pytest.raises(StoreError, match="unknown unit serial GHOST"):
         store.create_run("st1", PROFILES, "ab12", {}, slots)
     assert store.runs() == []
@@ -209,30 +197,50 @@ def test_create_run_with_unknown_unit_leaves_nothing(store: Store, db_path: Path
 
 @pytest.mark.parametrize(
     "slots",
-    [[], [(1, "S1", "L1", "P"), (1, "S2", "L1", "P")], [(1, "S1", "L", "P"), (2, "S1", "L", "P")]],
+    [
+        [],
+        [SlotRequest(1, "S1", "L1", "P"), SlotRequest(1, "S2", "L1", "P")],
+        [SlotRequest(1, "S1", "L", "P"), SlotRequest(2, "S1", "L", "P")],
+    ],
 )
-def test_create_run_rejects_bad_slots(store: Store, slots: list[tuple[int, str, str, str]]) -> None:
+def test_create_run_rejects_bad_slots(store: Store, slots: list[SlotRequest]) -> None:
     with pytest.raises(StoreError, match="cannot create run"):
         store.create_run("st1", PROFILES, "ab12", {}, slots)
 
 
 def test_run_status_timestamps(store: Store, run_id: int) -> None:
     store.set_run_status(run_id, "running")
-    started = store.run(run_id)["started_at"]
+    started = store.run(run_id).started_at
     assert started is not None
     store.set_run_status(run_id, "interrupted", reason="power loss")
     run = store.run(run_id)
-    assert (run["status"], run["reason"], run["started_at"]) == (
+    assert (run.status, run.reason, run.started_at) == (
         "interrupted",
         "power loss",
         started,
     )
-    assert run["ended_at"] is not None
+    assert run.ended_at is not None
+    store.set_run_status(run_id, "queued", "resumed")
     store.set_run_status(run_id, "running")
     run = store.run(run_id)
-    assert (run["started_at"], run["ended_at"], run["reason"]) == (started, None, None)
+    assert (run.started_at, run.ended_at, run.reason) == (started, None, None)
     store.set_run_status(run_id, "completed")
-    assert store.run(run_id)["ended_at"] >= started
+    ended = store.run(run_id).ended_at
+    assert ended is not None and ended >= started
+
+
+def test_a_move_outside_the_lifecycle_is_refused_naming_both_states(
+    store: Store, run_id: int
+) -> None:
+    with pytest.raises(TransitionRefused, match="cannot move from queued to completed") as refused:
+        store.set_run_status(run_id, "completed")
+    assert (refused.value.current, refused.value.target) == ("queued", "completed")
+    assert store.run(run_id).status == "queued"  # nothing changed
+    store.set_run_status(run_id, "running")
+    store.set_run_status(run_id, "completed")
+    for status in RUN_STATUSES:  # a completed run never moves again
+        with pytest.raises(TransitionRefused):
+            store.set_run_status(run_id, status)
 
 
 def test_run_errors(store: Store, run_id: int) -> None:
@@ -249,19 +257,20 @@ def test_run_errors(store: Store, run_id: int) -> None:
 def test_run_raw_data(store: Store, run_id: int) -> None:
     store.set_run_raw(run_id, "runs/1.bin", "f" * 64)
     run = store.run(run_id)
-    assert (run["raw_path"], run["raw_sha256"]) == ("runs/1.bin", "f" * 64)
+    assert (run.raw_path, run.raw_sha256) == ("runs/1.bin", "f" * 64)
 
 
 def test_runs_filters_and_running_run(store: Store, run_id: int) -> None:
-    other = store.create_run("st2", PROFILES, "ab12", {}, [(1, "S3", "L2", "IMU-B")])
+    other = store.create_run("st2", PROFILES, "ab12", {}, [SlotRequest(1, "S3", "L2", "IMU-B")])
     assert store.running_run("st1") == store.run(run_id)
+    store.set_run_status(run_id, "running")
     store.set_run_status(run_id, "completed")
     assert store.running_run("st1") is None
-    assert [r["id"] for r in store.runs()] == [run_id, other]
-    assert [r["id"] for r in store.runs(station="st2")] == [other]
-    assert [r["id"] for r in store.runs(status="completed")] == [run_id]
+    assert [r.id for r in store.runs()] == [run_id, other]
+    assert [r.id for r in store.runs(station="st2")] == [other]
+    assert [r.id for r in store.runs(status="completed")] == [run_id]
     assert store.runs(station="st2", status="completed") == []
-    assert store.runs(station="st2")[0]["slots"][0]["serial"] == "S3"
+    assert store.runs(station="st2")[0].slots[0].serial == "S3"
 
 
 # -- windows -----------------------------------------------------------------

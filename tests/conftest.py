@@ -5,10 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from turncal.service.plans.station_file import StationConfig, default_sim_station
+from tests.support.stations import sim_station
+from turncal.service.plans.station_file import StationConfig
 from turncal.service.store import Store
-
-FAST_SPEED = 200.0
 
 
 @pytest.fixture
@@ -16,14 +15,6 @@ def store(tmp_path: Path) -> Iterator[Store]:
     opened = Store.open(tmp_path / "turncal.sqlite")
     yield opened
     opened.close()
-
-
-def sim_station(slots: int = 2, speed: float = FAST_SPEED, seed: int = 1) -> StationConfig:
-    """The default simulated station, faster than real time."""
-    station = default_sim_station(slots)
-    return station.model_copy(
-        update={"sim": station.sim.model_copy(update={"speed": speed, "seed": seed})}
-    )
 
 
 @pytest.fixture

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from playwright.sync_api import Browser, Page, ViewportSize, sync_playwright
 
-from tests.service.api.conftest import LiveService, running_service
+from tests.support.dashboard import Dashboard
+from tests.support.service import running_service
 from turncal.service.serve import simulated_bench
 from turncal.service.store.keys import issue_key
 
@@ -26,21 +25,6 @@ CHROMIUM_ARGS = [
     "--disable-quic",
 ]
 DESKTOP = ViewportSize(width=1366, height=768)
-ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
-DOCS = Path(__file__).resolve().parents[2] / "docs"
-
-
-@dataclass
-class Dashboard:
-    """The running service and the keys the browser tests sign in with (by name)."""
-
-    service: LiveService
-    technician_key: str
-    station_key: str
-
-    @property
-    def url(self) -> str:
-        return self.service.url
 
 
 @pytest.fixture(scope="package")
@@ -68,15 +52,3 @@ def page(browser: Browser) -> Iterator[Page]:
     opened = context.new_page()
     yield opened
     context.close()
-
-
-def screenshot(page: Page, name: str, docs_name: str | None = None) -> None:
-    """Save a full-page screenshot as tests/artifacts/NAME.png (and docs/DOCS_NAME.png on demand).
-
-    The docs copy is written only when TURNCAL_SCREENSHOTS=docs (the README's pictures).
-    """
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
-    if docs_name and os.environ.get("TURNCAL_SCREENSHOTS") == "docs":
-        DOCS.mkdir(exist_ok=True)
-        page.screenshot(path=str(DOCS / f"{docs_name}.png"), full_page=True)

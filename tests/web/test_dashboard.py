@@ -9,12 +9,14 @@ import json
 import re
 
 import httpx
+import pytest
 from playwright.sync_api import Page, ViewportSize, expect
 
-from tests.service.api.conftest import run_to_end, start_body
-from tests.web.conftest import Dashboard, screenshot
+from tests.support.dashboard import Dashboard, screenshot
+from tests.support.service import run_to_end, start_body
 from turncal.service.serve import SIM_SERIALS
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 TABLET = ViewportSize(width=768, height=1024)
 RUN_TIMEOUT_MS = 90_000  # a whole run at the test speed, paused once, with margin
 STEP = re.compile(r"Step (\d+) of (\d+)")

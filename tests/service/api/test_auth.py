@@ -5,17 +5,17 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import httpx
 import pytest
 from fastapi.routing import APIRoute
 from typer.testing import CliRunner
 
-from tests.service.api.conftest import LiveService
+from tests.support.service import LiveService, assert_problem
 from turncal.service.api.app import ROUTERS
-from turncal.service.api.problems import PROBLEM_MEDIA_TYPE
 from turncal.service.cli import app as command_line
 from turncal.service.store import Store
 from turncal.service.store.keys import KEY_PATTERN, Principal, authenticate, new_key
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 HEALTH = "/api/v1/health"
 ROUTES = sorted(
@@ -30,15 +30,6 @@ ROUTES = sorted(
 def concrete(path: str) -> str:
     """A route template with every path parameter filled in."""
     return re.sub(r"\{[^}]+\}", "1", path)
-
-
-def assert_problem(response: httpx.Response, status: int) -> dict[str, object]:
-    assert response.status_code == status, response.text
-    assert response.headers["content-type"] == PROBLEM_MEDIA_TYPE
-    problem: dict[str, object] = response.json()
-    assert problem["status"] == status
-    assert {"type", "title", "detail", "instance"} <= set(problem)
-    return problem
 
 
 def test_the_route_table_is_what_the_service_publishes(live: LiveService) -> None:

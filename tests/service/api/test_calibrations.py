@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from tests.service.api.conftest import LiveService
-from tests.service.api.test_auth import assert_problem
+import pytest
+
+from tests.support.service import LiveService, assert_problem
 from turncal.service.serve import SIM_SERIALS
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SERIAL = SIM_SERIALS[2]
 
 

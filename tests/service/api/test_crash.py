@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import pytest
 
 from turncal.service.sim.demo import SimulatorProcess, demo_station
 from turncal.service.station.simulated_bench import file_truths
@@ -28,6 +29,7 @@ from turncal.service.store import Store
 from turncal.service.store.keys import issue_key
 from turncal.service.store.runs import SlotRequest
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SPEED = 50.0
 SERIALS = {1: "0000C001", 2: "0000C002"}
 PROFILES = ["accel-24", "gyro-quick"]

@@ -9,12 +9,14 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.conftest import sim_station
-from tests.service.api.test_auth import assert_problem
+from tests.support.service import assert_problem
+from tests.support.stations import sim_station
 from turncal.service.api.app import create_app
 from turncal.service.serve import build_engine
 from turncal.service.store import Store
 from turncal.service.store.keys import issue_key
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 INDEX = "<!doctype html><title>turncal dashboard</title>"
 SCRIPT = "console.log('station view');"

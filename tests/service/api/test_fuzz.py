@@ -26,10 +26,12 @@ from schemathesis.specs.openapi.checks import (
     status_code_conformance,
 )
 
-from tests.conftest import sim_station
-from tests.service.api.conftest import LiveService, running_service
+from tests.support.service import LiveService, running_service
+from tests.support.stations import sim_station
 from turncal.service.api.app import ROUTERS
 from turncal.service.store.keys import authenticate, issue_key
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 NEVER_ENDING = "GET /api/v1/events"
 FUZZED = sorted(

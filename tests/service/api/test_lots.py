@@ -5,13 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
 
-from tests.service.api.conftest import LiveService
-from tests.service.api.test_auth import assert_problem
+from tests.support.service import LiveService, assert_problem
 from turncal.service.serve import SIM_SERIALS
 from turncal.service.store import Store
 from turncal.service.store.reviews import approval
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SERIAL = SIM_SERIALS[1]
 LOT = "L-COMPLETED"  # the completed_run fixture's lot
 WITHIN = 5.0  # sigmas

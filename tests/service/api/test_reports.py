@@ -8,10 +8,11 @@ from typing import Any
 
 import pytest
 
-from tests.service.api.conftest import LiveService
-from tests.service.api.test_auth import assert_problem
+from tests.support.service import LiveService, assert_problem
 from turncal.service.reports import MEDIA_TYPES, ReportFormat, report_filename
 from turncal.service.sim.lot import add_simulated_lot
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 FORMATS: tuple[ReportFormat, ...] = ("html", "pdf", "csv")
 

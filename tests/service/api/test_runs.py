@@ -14,20 +14,22 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import pytest
 
-from tests.service.api.conftest import (
+from tests.support.service import (
     LiveService,
     Message,
+    assert_problem,
     follow,
     run_events,
     run_to_end,
     sse_messages,
     start_body,
 )
-from tests.service.api.test_auth import assert_problem
 from turncal.service.calibration.records import WindowRecord
 from turncal.service.serve import SIM_SERIALS
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 TRIADS = ("accel", "gyro")
 AXES = "xyz"
 

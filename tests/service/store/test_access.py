@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy.exc import DBAPIError
 
-from tests.service.store.test_store import count, raw_sql
+from tests.support.store import count, raw_sql
 from turncal.service.store import Store, StoreError
 
 

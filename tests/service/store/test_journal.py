@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 from sqlalchemy.exc import DBAPIError
 
-from tests.service.store.test_store import PROFILES, count, raw_sql, window
+from tests.support.store import PROFILES, count, raw_sql, window
 from turncal.service.store import Store, StoreError
 from turncal.service.store.runs import SlotRequest
 

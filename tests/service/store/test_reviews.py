@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy.exc import DBAPIError
 
-from tests.service.store.test_store import PROFILES, calibration, count, raw_sql
+from tests.support.store import PROFILES, calibration, count, raw_sql
 from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.store import Store, StoreError
 from turncal.service.store.reviews import ReviewAction

@@ -7,21 +7,17 @@ import math
 import struct
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-from sqlalchemy import text
-from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
 
-from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
-from turncal.service.store import Store, StoreError, schema
+from tests.support.store import PROFILES, calibration, count, raw_sql, window
+from turncal.service.calibration.records import ParameterEstimate, WindowRecord
+from turncal.service.store import Store, StoreError
 from turncal.service.store import store as store_module
 from turncal.service.store.lifecycle import RUN_STATUSES, TransitionRefused
-from turncal.service.store.runs import ProfileRef, RunSlot, SlotRequest
-
-PROFILES = [ProfileRef("static-24", "ab12")]
+from turncal.service.store.runs import RunSlot, SlotRequest
 
 
 @pytest.fixture
@@ -44,54 +40,6 @@ def run_id(store: Store) -> int:
     return store.create_run("st1", PROFILES, "ab12", {"speed": 1.0}, slots)
 
 
-def window(run_id: int, slot: int, sequence: int, **changes: Any) -> WindowRecord:
-    """A window whose floats are awkward to round-trip."""
-    base = WindowRecord(
-        run_id=run_id,
-        slot=slot,
-        sequence=sequence,
-        profile="static-24",
-        step_index=sequence,
-        kind="static",
-        sample_count=1000,
-        duration_s=10.0,
-        measured_specific_force=(0.1 + 0.2, -0.0, 9.806650000000001),
-        measured_angular_rate=(5e-324, -1e-300, math.pi),
-        specific_force_std=(1e-3, 2e-3, 3e-3),
-        angular_rate_std=(1e-4, 2e-4, 3e-4),
-        specific_force_standard_error=(1e308, 1 / 3, 2 / 3),
-        angular_rate_standard_error=(math.e, -math.e, 0.0),
-        reference_specific_force=(0.0, 0.0, 9.80665),
-        reference_angular_rate=(7.292115e-5, 0.0, 0.0),
-        reference_rate_sigma=(1e-9, 1e-9, 1e-9),
-        start_position_deg=(0.0, 90.0, -180.0),
-        mean_rate_deg_s=(0.0, 0.0, 0.0),
-        temperature_c=25.123456789012345,
-        time_offset_s=1.5e-3,
-        time_offset_sigma_s=2e-5,
-        rejected_frames=1,
-        lost_samples=2,
-    )
-    return dataclasses.replace(base, **changes)
-
-
-def calibration(serial: str, run_id: int, window_ids: list[int]) -> CalibrationRecord:
-    return CalibrationRecord(
-        serial=serial,
-        version=99,
-        run_id=run_id,
-        solver_version="solver 0.1",
-        profile_hash="ab12",
-        params={
-            "accel.b.x": ParameterEstimate(0.1 + 0.2, 1e-5),
-            "gyro.K.zz": ParameterEstimate(1.0, 0.0),
-        },
-        residual_rms={"accel": 1e-3, "gyro": 2e-5},
-        condition={"accel": 12.5, "gyro": 40.0},
-        window_ids=window_ids,
-    )
-
-
 def bits(record: WindowRecord) -> list[bytes]:
     """Every float of the record as its IEEE-754 bytes, so -0.0 != 0.0."""
     values: list[bytes] = []
@@ -100,24 +48,6 @@ def bits(record: WindowRecord) -> list[bytes]:
             if isinstance(item, float):
                 values.append(struct.pack("<d", item))
     return values
-
-
-def raw_sql(db_path: Path, statement: str) -> None:
-    engine = schema.create_store_engine(URL.create("sqlite", database=str(db_path)))
-    try:
-        with engine.begin() as conn:
-            conn.execute(text(statement))
-    finally:
-        engine.dispose()
-
-
-def count(db_path: Path, table: str) -> int:
-    engine = schema.create_store_engine(URL.create("sqlite", database=str(db_path)))
-    try:
-        with engine.connect() as conn:
-            return int(conn.execute(text(f"SELECT count(*) FROM {table}")).scalar_one())
-    finally:
-        engine.dispose()
 
 
 # -- opening -----------------------------------------------------------------

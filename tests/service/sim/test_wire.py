@@ -9,7 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.service.wire_helpers import Simulator, calibrate, normalised_errors, worst
+from tests.support.wire import Simulator, calibrate, normalised_errors, worst
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 STATION = """
 name = "wire-test"

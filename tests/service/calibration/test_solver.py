@@ -66,7 +66,10 @@ def test_sigmas_are_honest_monte_carlo() -> None:
 
 
 def test_predicted_sigma_matches_design() -> None:
-    """docs/design.md section 2: balanced 24 gives bias 0.204 and scale 0.354 per unit window noise (g units)."""
+    """Balanced 24 gives bias 0.204 and scale 0.354 per unit window noise, in g units.
+
+    The figures of docs/design.md section 2.
+    """
     reference = balanced_references(g=1.0)
     design = solver.design_matrix(reference)
     covariance = solver.parameter_covariance(design, np.ones(len(reference)))

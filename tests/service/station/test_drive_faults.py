@@ -23,6 +23,8 @@ from turncal.service.station.simulated_bench import build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
+
 SERIALS = {1: "0388A1F2", 2: "0100012345"}
 FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
 SPEED = 50.0

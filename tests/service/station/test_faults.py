@@ -5,7 +5,7 @@ from collections.abc import Callable
 
 import pytest
 
-from tests.conftest import sim_station
+from tests.support.stations import sim_station
 from turncal.drivers.sim import SimBench
 from turncal.service.plans.design import accept_plan
 from turncal.service.plans.search_path import load_profile
@@ -15,6 +15,8 @@ from turncal.service.station.sequencer import Progress, RunControl, RunHooks
 from turncal.service.station.simulated_bench import build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 SERIAL = "0388A1F2"
 

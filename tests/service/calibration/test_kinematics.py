@@ -1,4 +1,4 @@
-"""Kinematics against hand-computed cases, the paper's worked positions and the design document's example."""
+"""Kinematics against hand-computed cases, the paper's worked positions, the design's example."""
 
 import numpy as np
 import pytest
@@ -83,7 +83,7 @@ def test_angular_acceleration_matches_derivative_of_rate() -> None:
 
 
 def test_design_example_mean_body_rate() -> None:
-    """docs/design.md section 2: 200 deg/s step, outer w, middle sqrt(w), inner cbrt(w), 60 s from zero."""
+    """200 deg/s step, outer w, middle sqrt(w), inner cbrt(w), 60 s from zero (design section 2)."""
     w = 200.0
     gimbal_rate = np.deg2rad([w, np.sqrt(w), np.cbrt(w)])
     t = np.arange(0, 60, 0.001)
@@ -99,7 +99,9 @@ def test_lever_arm_centripetal() -> None:
     C = k.C_nb(GEOMETRY, np.zeros(3))
     force = k.specific_force_body(C, G, np.array([w, 0, 0]), np.zeros(3), [0, r, 0])
     np.testing.assert_allclose(force, [0, -w * w * r, G], atol=1e-12)
-    assert abs(w * w * r) / 9.80665 == pytest.approx(0.025, abs=0.001)  # docs/design.md section 2: 25 mg
+    assert abs(w * w * r) / 9.80665 == pytest.approx(
+        0.025, abs=0.001
+    )  # docs/design.md section 2: 25 mg
 
 
 def test_normal_gravity() -> None:

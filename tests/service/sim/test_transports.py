@@ -14,7 +14,9 @@ from typing import Any
 
 import pytest
 
-from tests.service.wire_helpers import Simulator, calibrate, normalised_errors, worst
+from tests.support.wire import Simulator, calibrate, normalised_errors, worst
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 SPEED = 50.0  # the per-axis exchange and host delays scale with it; 100x was load-sensitive
 STATION = f"""

@@ -5,13 +5,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tests.conftest import sim_station
-from tests.service.calibration_helpers import calibrate, normalised_errors
+from tests.support.calibration import calibrate, normalised_errors
+from tests.support.stations import sim_station
 from turncal.service.calibration.calibrate import solve_windows
 from turncal.service.plans.design import PlanRefused
 from turncal.service.station.runner import RunError, solve_run
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 QUICK = ("accel-24", "gyro-quick")
 

@@ -21,8 +21,8 @@ from typing import Any
 import pytest
 import yaml
 
-from tests.conftest import sim_station
-from tests.service.test_sequencer_pause import HANG_S, SHORT_PLAN, write_short_plan
+from tests.support.plans import HANG_S, SHORT_PLAN, write_short_plan
+from tests.support.stations import sim_station
 from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.plans.profiles import parse_profile
 from turncal.service.plans.search_path import Folder, SearchPath
@@ -40,6 +40,8 @@ from turncal.service.station.engine import (
 from turncal.service.store import Store
 from turncal.service.store.runs import RunRequest, SlotRequest
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
+
 SERIALS = {1: "0388A1F2", 2: "0388B7C4"}
 UNIT = {1: SERIALS[1]}  # one unit in slot 1: the runs that need no second slot
 PART = "SIM-IMU"
@@ -47,7 +49,7 @@ PLAN = list(SHORT_PLAN)
 STEPS = sum(len(parse_profile(yaml.safe_load(text)).steps) for text in SHORT_PLAN.values())
 ACTOR = "tester"
 CRASHED = 17  # exit status of a child process that crashed on purpose
-ROOT = Path(__file__).resolve().parents[2]  # the repository: the child imports these tests
+ROOT = Path(__file__).resolve().parents[3]  # the repository: the child imports these tests
 
 
 def request(serials: dict[int, str], lot: str = "L-ENGINE", part: str = PART) -> RunRequest:

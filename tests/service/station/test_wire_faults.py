@@ -4,6 +4,7 @@ import asyncio
 from collections.abc import Callable
 
 import numpy as np
+import pytest
 
 from turncal.drivers.sim import SimBench
 from turncal.drivers.sim.faults import Faults
@@ -19,6 +20,7 @@ from turncal.service.station.simulated_bench import bench_truths, build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
 
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SERIALS = {1: "0388A1F2", 2: "0100012345"}
 FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
 SPEED = 50.0  # simulator and drivers share one process and its core here

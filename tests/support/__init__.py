@@ -1,0 +1,1 @@
+"""Helpers shared by the tests: simulators, harnesses, builders (no tests here)."""

@@ -2,10 +2,10 @@
 
 import asyncio
 import re
-import socket
 
 import pytest
 
+from tests.support.transcript import Peer
 from turncal.drivers.can_bus import CanOpenTimeout, CanUrlError, open_bus, open_bus_within
 
 
@@ -33,11 +33,9 @@ def test_virtual_bus_opens() -> None:
 
 
 def test_a_peer_that_never_greets_times_out() -> None:
-    with socket.create_server(("127.0.0.1", 0)) as server:  # accepts, never says "< hi >"
-        port = server.getsockname()[1]
-
-        async def scenario() -> None:
+    async def scenario() -> None:
+        async with Peer([]) as peer:  # accepts, never says "< hi >", and hears nothing
             with pytest.raises(CanOpenTimeout, match=r"did not open within 0\.3 s"):
-                await open_bus_within(f"socketcand://127.0.0.1:{port}/can0", 0.3)
+                await open_bus_within(f"socketcand://127.0.0.1:{peer.port}/can0", 0.3)
 
-        asyncio.run(scenario())
+    asyncio.run(scenario())

@@ -8,6 +8,7 @@ from functools import reduce
 import numpy as np
 import pytest
 
+from tests.support.transcript import Peer, Script, Stream
 from turncal.drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
 from turncal.drivers.imu.vectornav import VectorNavImu
 from turncal.drivers.imu.vnbinary import encode_packets
@@ -34,46 +35,22 @@ def packets_200hz(ticks: list[int]) -> bytes:
     return encode_packets(times, np.full(n, 21.0), accel, np.full((n, 3), 0.01))
 
 
-class Peer:
-    """Answers each exact command line with scripted bytes and records every line received."""
-
-    def __init__(self, replies: dict[bytes, bytes]) -> None:
-        self.replies = replies
-        self.received: list[bytes] = []
-        self.connected = asyncio.Event()
-        self.writer: asyncio.StreamWriter | None = None
-
-    async def handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        self.writer = writer
-        self.connected.set()
-        while line := await reader.readline():
-            self.received.append(line)
-            if line in self.replies:
-                writer.write(self.replies[line])
-                await writer.drain()
-        writer.close()
-
-    async def hang_up(self) -> None:
-        await self.connected.wait()
-        assert self.writer is not None
-        self.writer.close()
+STARTED = reply("VNWRG,75,1,4,05,0001,0610")
+STOPPED = reply("VNWRG,75,0,4,05,0001,0610")
 
 
 @contextlib.asynccontextmanager
 async def connected(
-    replies: dict[bytes, bytes], timeout_s: float = 1.0
-) -> AsyncIterator[tuple[VectorNavImu, Peer]]:
-    peer = Peer(replies)
-    server = await asyncio.start_server(peer.handle, "127.0.0.1", 0)
-    port = server.sockets[0].getsockname()[1]
-    imu = VectorNavImu(f"socket://127.0.0.1:{port}", timeout_s=timeout_s)
-    await imu.connect()
-    try:
-        yield imu, peer
-    finally:
-        await imu.close()
-        server.close()
-        await server.wait_closed()
+    script: Script, timeout_s: float = 1.0, *, close_at_end: bool = False
+) -> AsyncIterator[VectorNavImu]:
+    """A VectorNavImu connected to a peer playing ``script``, closed before the peer checks."""
+    async with Peer(script, close_at_end=close_at_end) as peer:
+        imu = VectorNavImu(peer.url, timeout_s=timeout_s)
+        await imu.connect()
+        try:
+            yield imu
+        finally:
+            await imu.close()
 
 
 def run(scenario: Callable[[], Awaitable[None]]) -> None:
@@ -85,7 +62,7 @@ def test_identify_start_stream_and_stop() -> None:
     corrupted[10] ^= 0xFF
     stream = (
         packets_200hz([3, 4])  # still streaming from before: precedes the echo, dropped
-        + reply("VNWRG,75,1,4,05,0001,0610")
+        + STARTED
         + packets_200hz([1000, 1001, 1002, 1003])
         + b"\x00garbage\xfa"
         + packets_200hz([1004, 1005])
@@ -93,16 +70,16 @@ def test_identify_start_stream_and_stop() -> None:
         + packets_200hz([1007, 1008, 1009])  # 1006 rejected: lost too
         + packets_200hz([1011, 1012])  # 1010 never sent
     )
-    replies = {
-        RRG_MODEL: reply("VNRRG,01,VN-100T-CR"),
-        RRG_SERIAL: reply("VNRRG,03,0100012345"),
-        RRG_FIRMWARE: reply("VNRRG,04,2.1.0.0"),
-        START_200HZ: stream,
-        STOP_200HZ: reply("VNWRG,75,0,4,05,0001,0610"),
-    }
+    script: Script = [
+        (RRG_MODEL, reply("VNRRG,01,VN-100T-CR")),
+        (RRG_SERIAL, reply("VNRRG,03,0100012345")),
+        (RRG_FIRMWARE, reply("VNRRG,04,2.1.0.0")),
+        (START_200HZ, stream),
+        (STOP_200HZ, STOPPED),
+    ]
 
     async def scenario() -> None:
-        async with connected(replies) as (imu, peer):
+        async with connected(script) as imu:
             assert isinstance(imu, Imu)
             info = await imu.identify()
             assert (info.serial, info.model, info.firmware) == (
@@ -117,7 +94,6 @@ def test_identify_start_stream_and_stop() -> None:
             while sum(len(block) for block in blocks) < 11:
                 blocks.append(await imu.read_block(1.0))
             await imu.stop()
-            assert peer.received == [RRG_MODEL, RRG_SERIAL, RRG_FIRMWARE, START_200HZ, STOP_200HZ]
 
         counter = np.concatenate([block.counter for block in blocks])
         expected = [*range(1000, 1006), 1007, 1008, 1009, 1011, 1012]
@@ -134,9 +110,31 @@ def test_identify_start_stream_and_stop() -> None:
     run(scenario)
 
 
+def test_stop_finds_its_echo_behind_a_continuous_stream() -> None:
+    def streaming(k: int) -> bytes:  # the echo, then one packet every 5 ms until told to stop
+        return (b"" if k else STARTED) + packets_200hz([1000 + k])
+
+    script: Script = [(START_200HZ, Stream(streaming, period_s=0.005)), (STOP_200HZ, STOPPED)]
+
+    async def scenario() -> None:
+        async with connected(script) as imu:
+            await imu.start(200.0)
+            blocks: list[SampleBlock] = []
+            while sum(len(block) for block in blocks) < 20:
+                blocks.append(await imu.read_block(1.0))
+            await imu.stop()
+
+        counter = np.concatenate([block.counter for block in blocks])
+        assert counter.tolist() == list(range(1000, 1000 + len(counter)))
+        assert sum(block.lost_samples for block in blocks) == 0
+        assert sum(block.rejected_frames for block in blocks) == 0
+
+    run(scenario)
+
+
 def test_vnerr_reply_names_command_and_code() -> None:
     async def scenario() -> None:
-        async with connected({RRG_MODEL: reply("VNERR,04")}) as (imu, _):
+        async with connected([(RRG_MODEL, reply("VNERR,04"))]) as imu:
             with pytest.raises(ImuError, match=r"rejected \$VNRRG,01: error 04"):
                 await imu.identify()
 
@@ -145,8 +143,8 @@ def test_vnerr_reply_names_command_and_code() -> None:
 
 def test_silent_device_times_out_naming_what_was_awaited() -> None:
     async def scenario() -> None:
-        replies = {START_200HZ: reply("VNWRG,75,1,4,05,0001,0610")}
-        async with connected(replies, timeout_s=0.2) as (imu, _):
+        script: Script = [(RRG_MODEL, None), (START_200HZ, STARTED)]
+        async with connected(script, timeout_s=0.2) as imu:
             with pytest.raises(ImuTimeout, match=r"reply to \$VNRRG,01 within 0\.2 s"):
                 await imu.identify()
             await imu.start(200.0)
@@ -158,10 +156,8 @@ def test_silent_device_times_out_naming_what_was_awaited() -> None:
 
 def test_peer_closed_is_an_imu_error() -> None:
     async def scenario() -> None:
-        replies = {START_200HZ: reply("VNWRG,75,1,4,05,0001,0610")}
-        async with connected(replies) as (imu, peer):
+        async with connected([(START_200HZ, STARTED)], close_at_end=True) as imu:
             await imu.start(200.0)
-            await peer.hang_up()
             with pytest.raises(ImuError, match="link lost") as caught:
                 await imu.read_block(1.0)
             assert not isinstance(caught.value, ImuTimeout)

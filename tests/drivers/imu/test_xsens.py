@@ -1,18 +1,15 @@
-"""XsensImu against a scripted TCP device on 127.0.0.1: handshake bytes, stream, failures."""
+"""XsensImu against a scripted Xbus peer on 127.0.0.1: handshake bytes, stream, failures."""
 
 import asyncio
-import contextlib
 import time
-from collections.abc import Awaitable, Callable
 
 import numpy as np
 import pytest
 
+from tests.support.transcript import Peer, Script, Stream
 from turncal.drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
 from turncal.drivers.imu.mtdata2 import TIME_MODULUS, encode_mtdata2
 from turncal.drivers.imu.xsens import XsensImu
-
-Device = Callable[[asyncio.StreamReader, asyncio.StreamWriter], Awaitable[None]]
 
 GO_TO_CONFIG = bytes.fromhex("fa ff 30 00 d1")
 GO_TO_CONFIG_ACK = bytes.fromhex("fa ff 31 00 d0")
@@ -25,7 +22,7 @@ SET_OUTPUTS_ACK = bytes.fromhex("fa ff c1 14") + OUTPUTS_100HZ + b"\x4c"
 GO_TO_MEASUREMENT = bytes.fromhex("fa ff 10 00 f1")
 GO_TO_MEASUREMENT_ACK = bytes.fromhex("fa ff 11 00 f0")
 ERROR_INVALID_PARAMETER = bytes.fromhex("fa ff 42 01 21 9d")
-START = [GO_TO_CONFIG, SET_OUTPUTS, GO_TO_MEASUREMENT]
+CONFIGURE: Script = [(GO_TO_CONFIG, GO_TO_CONFIG_ACK), (SET_OUTPUTS, SET_OUTPUTS_ACK)]
 FIRST_COUNTER = 65533
 
 
@@ -41,48 +38,9 @@ def frames(counters: list[int]) -> bytes:
     )
 
 
-class Peer:
-    """Serves ``device`` on 127.0.0.1; on exit waits for its connections and closes them."""
-
-    def __init__(self, device: Device) -> None:
-        self.device = device
-        self.handlers: set[asyncio.Task[None]] = set()
-
-    async def handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        task = asyncio.current_task()
-        assert task is not None
-        self.handlers.add(task)
-        try:
-            await self.device(reader, writer)
-        finally:
-            writer.close()
-            with contextlib.suppress(OSError):
-                await writer.wait_closed()
-
-    async def __aenter__(self) -> str:
-        self.server = await asyncio.start_server(self.handle, "127.0.0.1", 0)
-        return f"socket://127.0.0.1:{self.server.sockets[0].getsockname()[1]}"
-
-    async def __aexit__(self, *exc_info: object) -> None:
-        self.server.close()
-        if self.handlers:
-            _, hanging = await asyncio.wait(self.handlers, timeout=2.0)
-            for task in hanging:
-                task.cancel()
-        await self.server.wait_closed()
-
-
-async def answer(
-    reader: asyncio.StreamReader,
-    writer: asyncio.StreamWriter,
-    script: list[tuple[bytes, bytes]],
-    received: list[bytes],
-) -> None:
-    """Read each expected request (recording the bytes) and send its scripted reply."""
-    for request, reply in script:
-        received.append(await reader.readexactly(len(request)))
-        writer.write(reply)
-        await writer.drain()
+def xbus(received: bytes) -> int | None:
+    """Xbus framing: FA FF MID LEN, LEN data bytes, the checksum (standard length)."""
+    return 5 + received[3] if len(received) >= 4 else None
 
 
 async def read_samples(imu: Imu, n: int) -> list[SampleBlock]:
@@ -93,28 +51,19 @@ async def read_samples(imu: Imu, n: int) -> list[SampleBlock]:
 
 
 def test_handshake_stream_and_stop() -> None:
-    received: list[bytes] = []
-    second_burst = asyncio.Event()
-    handshake = [
+    corrupted = bytearray(frames([65538]))
+    corrupted[30] ^= 0x01
+    script: Script = [
         (GO_TO_CONFIG, GO_TO_CONFIG_ACK),
         (REQ_DID, DEVICE_ID),
-        (GO_TO_CONFIG, GO_TO_CONFIG_ACK),
-        (SET_OUTPUTS, SET_OUTPUTS_ACK),
+        *CONFIGURE,
         (GO_TO_MEASUREMENT, GO_TO_MEASUREMENT_ACK + frames([65533, 65534, 65535])),
+        (GO_TO_CONFIG, GO_TO_CONFIG_ACK),
     ]
 
-    async def device(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        await answer(reader, writer, handshake, received)
-        await second_burst.wait()
-        corrupted = bytearray(frames([65538]))
-        corrupted[30] ^= 0x01
-        writer.write(frames([65536, 65537]) + corrupted + frames([65539, 65542]))
-        await answer(reader, writer, [(GO_TO_CONFIG, GO_TO_CONFIG_ACK)], received)
-        await reader.read()
-
     async def scenario() -> None:
-        async with Peer(device) as url:
-            imu = XsensImu(url, timeout_s=2.0)
+        async with Peer(script, framing=xbus) as peer:
+            imu = XsensImu(peer.url, timeout_s=2.0)
             assert isinstance(imu, Imu)
             await imu.connect()
             info = await imu.identify()
@@ -122,12 +71,11 @@ def test_handshake_stream_and_stop() -> None:
             started = time.monotonic()
             await imu.start(100.0)
             first = await read_samples(imu, 3)
-            second_burst.set()
+            await peer.send(frames([65536, 65537]) + corrupted + frames([65539, 65542]))
             second = await read_samples(imu, 4)
             await imu.stop()
             await imu.close()
 
-        assert received == [GO_TO_CONFIG, REQ_DID, *START, GO_TO_CONFIG]
         blocks = first + second
         counter = np.concatenate([b.counter for b in blocks])
         np.testing.assert_array_equal(counter, [65533, 65534, 65535, 65536, 65537, 65539, 65542])
@@ -150,15 +98,38 @@ def test_handshake_stream_and_stop() -> None:
     asyncio.run(scenario())
 
 
-def test_device_error_fails_start_with_the_step_and_code() -> None:
-    async def device(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        script = [(GO_TO_CONFIG, GO_TO_CONFIG_ACK), (SET_OUTPUTS, ERROR_INVALID_PARAMETER)]
-        await answer(reader, writer, script, [])
-        await reader.read()
+def test_stop_finds_its_ack_behind_a_continuous_stream() -> None:
+    def measuring(k: int) -> bytes:  # the ack, then one frame every 10 ms until GoToConfig
+        return (b"" if k else GO_TO_MEASUREMENT_ACK) + frames([FIRST_COUNTER + k])
+
+    script: Script = [
+        *CONFIGURE,
+        (GO_TO_MEASUREMENT, Stream(measuring, period_s=0.01)),
+        (GO_TO_CONFIG, GO_TO_CONFIG_ACK),
+    ]
 
     async def scenario() -> None:
-        async with Peer(device) as url:
-            imu = XsensImu(url)
+        async with Peer(script, framing=xbus) as peer:
+            imu = XsensImu(peer.url, timeout_s=2.0)
+            await imu.connect()
+            await imu.start(100.0)
+            blocks = await read_samples(imu, 20)
+            await imu.stop()
+            await imu.close()
+
+        counter = np.concatenate([b.counter for b in blocks])
+        np.testing.assert_array_equal(counter, FIRST_COUNTER + np.arange(len(counter)))
+        assert sum(b.lost_samples for b in blocks) == sum(b.rejected_frames for b in blocks) == 0
+
+    asyncio.run(scenario())
+
+
+def test_device_error_fails_start_with_the_step_and_code() -> None:
+    script: Script = [(GO_TO_CONFIG, GO_TO_CONFIG_ACK), (SET_OUTPUTS, ERROR_INVALID_PARAMETER)]
+
+    async def scenario() -> None:
+        async with Peer(script, framing=xbus) as peer:
+            imu = XsensImu(peer.url)
             await imu.connect()
             with pytest.raises(
                 ImuError, match=r"SetOutputConfiguration refused: Error 0x21 \(invalid parameter\)"
@@ -170,27 +141,16 @@ def test_device_error_fails_start_with_the_step_and_code() -> None:
 
 
 def test_silent_device_times_out() -> None:
-    async def device(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        await reader.read()
-
-    async def streams_nothing(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        script = [
-            (GO_TO_CONFIG, GO_TO_CONFIG_ACK),
-            (SET_OUTPUTS, SET_OUTPUTS_ACK),
-            (GO_TO_MEASUREMENT, GO_TO_MEASUREMENT_ACK),
-        ]
-        await answer(reader, writer, script, [])
-        await reader.read()
-
     async def scenario() -> None:
-        async with Peer(device) as url:
-            imu = XsensImu(url, timeout_s=0.2)
+        async with Peer([(GO_TO_CONFIG, None)], framing=xbus) as peer:
+            imu = XsensImu(peer.url, timeout_s=0.2)
             await imu.connect()
             with pytest.raises(ImuTimeout, match=r"GoToConfig: no reply 0x31 within 0\.2 s"):
                 await imu.identify()
             await imu.close()
-        async with Peer(streams_nothing) as url:
-            imu = XsensImu(url, timeout_s=0.2)
+        streams_nothing: Script = [*CONFIGURE, (GO_TO_MEASUREMENT, GO_TO_MEASUREMENT_ACK)]
+        async with Peer(streams_nothing, framing=xbus) as peer:
+            imu = XsensImu(peer.url, timeout_s=0.2)
             await imu.connect()
             await imu.start(100.0)
             with pytest.raises(ImuTimeout, match=r"no MTData2 sample within 0\.2 s"):
@@ -201,17 +161,11 @@ def test_silent_device_times_out() -> None:
 
 
 def test_peer_closed_is_an_imu_error() -> None:
-    async def device(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        script = [
-            (GO_TO_CONFIG, GO_TO_CONFIG_ACK),
-            (SET_OUTPUTS, SET_OUTPUTS_ACK),
-            (GO_TO_MEASUREMENT, GO_TO_MEASUREMENT_ACK + frames([1, 2])),
-        ]
-        await answer(reader, writer, script, [])
+    script: Script = [*CONFIGURE, (GO_TO_MEASUREMENT, GO_TO_MEASUREMENT_ACK + frames([1, 2]))]
 
     async def scenario() -> None:
-        async with Peer(device) as url:
-            imu = XsensImu(url)
+        async with Peer(script, framing=xbus, close_at_end=True) as peer:
+            imu = XsensImu(peer.url)
             await imu.connect()
             await imu.start(100.0)
             with pytest.raises(ImuError, match="link lost") as caught:

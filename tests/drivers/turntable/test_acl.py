@@ -6,7 +6,7 @@ from collections.abc import Awaitable, Callable
 
 import pytest
 
-from tests.drivers.turntable.transcript import Peer, Script, Step
+from tests.support.transcript import Peer, Script, Step
 from turncal.drivers.turntable.acl import AclTurntable
 from turncal.drivers.turntable.base import (
     CommandRejected,

@@ -10,7 +10,7 @@ from collections.abc import Awaitable, Callable
 import can
 import pytest
 
-from tests.drivers.sim.test_can_hub import hub_thread
+from tests.support.can import hub_thread
 from turncal.drivers.sim.axis import AxisLimits
 from turncal.drivers.sim.bench import SimBench
 from turncal.drivers.sim.canopen_drives import CanopenDrives

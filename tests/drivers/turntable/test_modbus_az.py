@@ -12,6 +12,7 @@ from pymodbus.framer import FramerType
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
+from tests.support.transcript import Peer
 from turncal.drivers.modbus_client import ModbusExceptionResponse, ModbusLink, ModbusTimeout
 from turncal.drivers.turntable.base import (
     CommandRejected,
@@ -331,29 +332,29 @@ def test_link_errors_name_function_address_device_and_code() -> None:
     asyncio.run(scenario())
 
 
-def test_silent_peer_times_out() -> None:
-    async def scenario() -> None:
-        async def swallow(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-            while await reader.read(1024):
-                pass
-            writer.close()
+def mbap(received: bytes) -> int | None:
+    """Modbus TCP framing: the 6-byte MBAP header counts the bytes that follow it."""
+    return 6 + int.from_bytes(received[4:6], "big") if len(received) >= 6 else None
 
-        server = await asyncio.start_server(swallow, "127.0.0.1", 0)
-        port = server.sockets[0].getsockname()[1]
-        try:
-            link = ModbusLink(f"127.0.0.1:{port}", "tcp", timeout_s=0.1)
+
+def test_silent_peer_times_out() -> None:
+    # transaction 1 of a new client, unit 1, FC3 at 0x0120: 2 registers, then 6 (a drive's reading)
+    read_2 = bytes.fromhex("0001 0000 0006 01 03 0120 0002")
+    read_6 = bytes.fromhex("0001 0000 0006 01 03 0120 0006")
+
+    async def scenario() -> None:
+        async with Peer([(read_2, None)], framing=mbap) as peer:
+            link = ModbusLink(f"127.0.0.1:{peer.port}", "tcp", timeout_s=0.1)
             await link.connect()
             with pytest.raises(ModbusTimeout, match="device 1: read holding registers at 0x0120"):
                 await link.read_registers(1, 0x0120, 2)
             await link.close()
-            table = AzModbusTurntable(f"127.0.0.1:{port}", "tcp", drives(), timeout_s=0.1)
+        async with Peer([(read_6, None)], framing=mbap) as peer:
+            table = AzModbusTurntable(f"127.0.0.1:{peer.port}", "tcp", drives(), timeout_s=0.1)
             await table.connect()
             with pytest.raises(TurntableTimeout, match=r"outer axis \(AZ drive 1\)"):
                 await table.read_axes()
             await table.close()
-        finally:
-            server.close()
-            await server.wait_closed()
 
     asyncio.run(scenario())
 

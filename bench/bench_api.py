@@ -37,7 +37,7 @@ def start_service(folder: Path, speed: float) -> tuple[subprocess.Popen[str], st
         check=True,
     )
     key = created.stdout.strip().splitlines()[-1]
-    serve = [*command, "serve", "--port", "0", "--db", str(db), "--speed", str(speed)]
+    serve = [*command, "serve", "--sim", "--port", "0", "--db", str(db), "--speed", str(speed)]
     process = subprocess.Popen(serve, stdout=subprocess.PIPE, text=True)
     assert process.stdout is not None
     ready, _, _ = select.select([process.stdout], [], [], 60.0)

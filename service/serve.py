@@ -1,8 +1,9 @@
 """``turncal serve``: the station service on uvicorn, for the life of the process.
 
-With no station file it serves the simulated bench: ``turncal sim`` as a child
-process (ACL turntable, an Xsens unit in slot 1 and a VectorNav unit in slot 2
-on loopback TCP, serials ``SIM_SERIALS``), reached through the production drivers.
+It serves the bench of a station file, or the simulated bench (``turncal serve
+--sim``): ``turncal sim`` as a child process (ACL turntable, an Xsens unit in
+slot 1 and a VectorNav unit in slot 2 on loopback TCP, serials ``SIM_SERIALS``),
+reached through the production drivers.
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ import asyncio
 import json
 import signal
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import AbstractContextManager, contextmanager, nullcontext
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -82,9 +83,22 @@ class Service:
         self.server = uvicorn.Server(config)
         self.url = ""
 
+    async def _serve(self) -> None:
+        """uvicorn's ``serve``; its exit at start-up (a port in use, a failed lifespan) as a
+        ServeError: uvicorn logs the reason and calls ``sys.exit``."""
+        try:
+            await self.server.serve()
+        except SystemExit:
+            if self.server.started:
+                raise
+            config = self.server.config
+            raise ServeError(
+                f"the service could not start on {config.host}:{config.port}"
+            ) from None
+
     async def run(self, on_ready: Callable[[dict[str, Any]], None]) -> None:
         """Serve; once listening, ``on_ready`` gets the ready line (url, station, interrupted)."""
-        serving = asyncio.create_task(self.server.serve())
+        serving = asyncio.create_task(self._serve())
         while not self.server.started:  # uvicorn has no listening callback
             if serving.done():
                 await serving
@@ -123,34 +137,16 @@ def exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, leave)
 
 
-def station_bench(
-    config: Path | None, speed: float | None, turntable: str | None, imus: Sequence[str]
-) -> AbstractContextManager[StationConfig]:
-    """The station file's bench with any ``DRIVER+URL`` overrides, or the simulated one.
-
-    ``speed`` is the simulated bench's speed-up (default 100), only without a station file.
-    """
-    if config is None:
-        if turntable or imus:
-            raise ValueError("--turntable and --imu override a station file: give --config too")
-        return simulated_bench(DEFAULT_SIM_SPEED if speed is None else speed)
-    if speed is not None:
-        raise ValueError("--speed: only for the simulated bench (without --config)")
-    return nullcontext(apply_overrides(load_station(config), turntable, imus))
-
-
 def serve(
     store: Store,
     raw_dir: Path | None,
-    config: Path | None,
+    bench: AbstractContextManager[StationConfig],
     host: str,
     port: int,
-    speed: float | None = None,
-    turntable: str | None = None,
-    imus: Sequence[str] = (),
 ) -> None:
-    """``turncal serve``: print the ready line, serve until SIGTERM or SIGINT."""
+    """``turncal serve`` on the station ``bench`` yields: the ready line, then serve until
+    SIGTERM or SIGINT; the bench is left (a simulator child stopped) on the way out."""
     exit_on_sigterm()
-    with station_bench(config, speed, turntable, imus) as station:
+    with bench as station:
         app = create_app(build_engine(station, store, raw_dir))
         asyncio.run(Service(app, host, port).run(print_ready))

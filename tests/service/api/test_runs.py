@@ -261,6 +261,7 @@ def test_turncal_serve_serves_the_simulated_bench_until_sigterm(tmp_path: Path) 
         "-m",
         "turncal.service.cli",
         "serve",
+        "--sim",
         "--port",
         "0",
         "--speed",

@@ -1,0 +1,134 @@
+"""Commands that read or amend the store: units, show, report, keys."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from turncal.service.cli.common import (
+    DbOption,
+    UsageError,
+    console,
+    err_console,
+    exit_codes,
+    opened_store,
+)
+from turncal.service.cli.output import verdict
+from turncal.service.reports import ReportFormat, report_filename
+from turncal.service.store.keys import Role, issue_key
+
+keys_app = typer.Typer(help="API keys of the station service.", no_args_is_help=True)
+
+
+def units(
+    lot: Annotated[str | None, typer.Option(help="Only this lot.")] = None, db: DbOption = None
+) -> None:
+    """List units with their active and newest calibration version and its verdict."""
+    with exit_codes(), opened_store(db, existing=True) as (store, _):
+        table = Table("serial", "part", "lot", "active", "newest", "verdict")
+        for unit in store.unit_summaries(lot):
+            active, newest = unit["active_version"], unit["latest_version"]
+            table.add_row(
+                unit["serial"],
+                unit["part"],
+                unit["lot"],
+                "-" if active is None else f"v{active}",
+                "-" if newest is None else f"v{newest}",
+                "-" if newest is None else verdict(unit["passed"]),
+            )
+        console.print(table)
+
+
+def show(serial: str, db: DbOption = None) -> None:
+    """A unit's calibration history: versions, runs, verdicts, and the active one (*)."""
+    with exit_codes(), opened_store(db, existing=True) as (store, _):
+        history = store.history(serial)
+        if not history:
+            raise UsageError(f"unit {serial} has no calibration")
+        active = store.active_version(serial)  # None when every version failed or was revoked
+        table = Table("version", "run", "created", "solver", "profile hash", "verdict", "active")
+        table.title = f"unit {serial}" + ("" if active else " (no active version)")
+        for record in history:
+            table.add_row(
+                str(record.version),
+                str(record.run_id),
+                record.created_at,
+                record.solver_version,
+                record.profile_hash[:12],
+                verdict(record.passed),
+                "*" if record.version == active else "",
+            )
+        console.print(table)
+
+
+def report(
+    lot: Annotated[str, typer.Option(help="The IMU lot.")],
+    report_format: Annotated[
+        ReportFormat, typer.Option("--format", help="html, pdf or csv.")
+    ] = "html",
+    out: Annotated[
+        Path | None, typer.Option(help="Output file (default report-LOT.FORMAT; - for stdout).")
+    ] = None,
+    include_superseded: Annotated[
+        bool, typer.Option(help="Also count superseded calibration versions.")
+    ] = False,
+    db: DbOption = None,
+) -> None:
+    """Write the batch report of an IMU lot: yield, failure reasons, distributions, outliers."""
+    # Imported here: the plotting and PDF stack stays out of the other commands.
+    from turncal.service.reports.lot import LotReportError
+    from turncal.service.reports.render import lot_report
+
+    with exit_codes():
+        with opened_store(db, existing=True) as (store, _):
+            try:
+                document = lot_report(store, lot, report_format, include_superseded)
+            except LotReportError as error:
+                raise UsageError(str(error)) from None
+        if out == Path("-"):
+            sys.stdout.buffer.write(document)
+            return
+        target = out or Path(report_filename(lot, report_format))
+        try:
+            target.write_bytes(document)
+        except OSError as error:
+            raise UsageError(
+                f"cannot write the report to {target}: {error.strerror or error}"
+            ) from None
+        err_console.print(f"lot {lot}: {report_format} report written to {target}", highlight=False)
+
+
+@keys_app.command("create")
+def keys_create(
+    role: Annotated[Role, typer.Option(help="station, technician or admin.")],
+    name: Annotated[str | None, typer.Option(help="Who holds the key (default: the role).")] = None,
+    db: DbOption = None,
+) -> None:
+    """Create an API key and print it, once: it is stored only as a hash."""
+    with exit_codes(), opened_store(db) as (store, _):
+        key_id, full_key = issue_key(store, role, name or role)
+    print(full_key, flush=True)
+    err_console.print(f"key {key_id} ({role}): keep it now, it cannot be shown again")
+
+
+@keys_app.command("list")
+def keys_list(db: DbOption = None) -> None:
+    """List the API keys (never the keys themselves)."""
+    with exit_codes(), opened_store(db, existing=True) as (store, _):
+        table = Table("id", "name", "role", "prefix", "created", "revoked")
+        for key in store.api_keys():
+            cells = (key["id"], key["name"], key["role"], key["prefix"], key["created_at"])
+            table.add_row(*(str(cell) for cell in cells), key["revoked_at"] or "")
+        console.print(table)
+
+
+@keys_app.command("revoke")
+def keys_revoke(key_id: int, db: DbOption = None) -> None:
+    """Revoke an API key: the service refuses it from the next request on."""
+    with exit_codes(), opened_store(db, existing=True) as (store, _):
+        store.revoke_api_key(key_id)
+    console.print(f"key {key_id} revoked")

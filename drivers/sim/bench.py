@@ -480,6 +480,23 @@ class SimImuLink:
             raise ImuError(f"IMU {self._truth.serial} is not streaming")
         return self._rate_hz
 
+    def overdue_s(self) -> float:
+        """Sample-clock seconds since the oldest undelivered sample fell due (0: none due)."""
+        if self._rate_hz is None:
+            return 0.0
+        clock_now = float(self._truth.sample_clock_s(self._bench.now()))
+        return max(clock_now - self._next_tick / self._rate_hz, 0.0)
+
+    def drop_overdue(self, keep_s: float) -> int:
+        """Skip the undelivered samples that fell due more than ``keep_s`` ago; how many
+        (the counter shows the gap)."""
+        if self._rate_hz is None:
+            return 0
+        oldest = float(self._truth.sample_clock_s(self._bench.now())) - keep_s
+        skipped = max(math.ceil(oldest * self._rate_hz) - self._next_tick, 0)
+        self._next_tick += skipped
+        return skipped
+
     def _due_ticks(self, now: float, rate_hz: float) -> NDArray[np.int64]:
         """Ticks from the next undelivered one whose true instant is <= ``now`` (capped)."""
         last_due = math.floor(float(self._truth.sample_clock_s(now)) * rate_hz)

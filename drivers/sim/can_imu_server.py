@@ -6,8 +6,8 @@ through ``receive(frame_id, data)``, which any thread may call. ``run()`` is the
 unit powered up: it sends Identity once, then obeys Commands until cancelled:
 Start at RateHz starts the link at that rate and streams every sample as its Accel,
 Gyro and Time frames (in that order, encoded with cantools), Stop stops it, Identify
-sends Identity. Samples go out in blocks at most every ``streaming.STREAM_PERIOD_S`` wall
-seconds. ``drop_fraction`` (read live) is the probability that a frame is not sent,
+sends Identity. Samples go out in blocks as ``streaming.stream_blocks`` paces them.
+``drop_fraction`` (read live) is the probability that a frame is not sent,
 drawn from an rng seeded by ``seed``.
 """
 
@@ -25,9 +25,9 @@ import numpy as np
 from cantools.database.can import Message
 from numpy.typing import NDArray
 
-from turncal.drivers.imu.base import Imu, SampleBlock
+from turncal.drivers.imu.base import SampleBlock
 from turncal.drivers.imu.can_imu import COMMANDS, ImuDbc, load_imu_dbc
-from turncal.drivers.sim.streaming import stream_blocks
+from turncal.drivers.sim.streaming import StreamingLink, stream_blocks
 
 FIRMWARE = (1, 0, 0)
 """Firmware version (major, minor, patch) the unit reports."""
@@ -36,11 +36,11 @@ Send = Callable[[int, bytes], None]
 
 
 class CanImuSimulator:
-    """The unit at ``node`` on ``link`` (a ``SimImuLink`` or any ``Imu``); serial = 8 hex digits."""
+    """The unit at ``node`` on ``link`` (a ``SimImuLink``); serial = 8 hex digits."""
 
     def __init__(
         self,
-        link: Imu,
+        link: StreamingLink,
         node: int,
         send: Send,
         dbc_path: str | None = None,

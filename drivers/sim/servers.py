@@ -9,7 +9,8 @@ client at a time: a new connection replaces the old one). Every port is picked f
 An IMU streams only between its start command (GoToMeasurement, ``$VNWRG,75,1,...``) and
 its stop command or the client leaving; the slot's ``SimImuLink`` is started at that
 moment, so sample times and counters follow the unit's own clock whoever listens. Samples
-are sent in blocks, at most every ``streaming.STREAM_PERIOD_S`` wall seconds. Like a device on a
+are sent in blocks as ``streaming.stream_blocks`` paces them (a stream that fell behind catches
+up at once, or drops what is too late). Like a device on a
 serial line, a unit never waits for its host: a block finding more than
 ``STREAM_BACKLOG_BYTES`` still unsent is dropped (the counters show the gap).
 """

@@ -525,7 +525,7 @@ def crash_after_window(store_path: str, folder: str, sequence: int) -> None:
 def crashed_run(store_path: Path, folder: Path, sequence: int) -> int:
     """The id of the run a child process started and crashed in after window ``sequence``."""
     code = (
-        "import sys; from tests.service.test_engine import crash_after_window; "
+        f"import sys; from {__name__} import crash_after_window; "
         "crash_after_window(sys.argv[1], sys.argv[2], int(sys.argv[3]))"
     )
     env = {

@@ -15,9 +15,10 @@ Frames: local ENU; body = inner-gimbal frame; IMU axes = body rotated by the
 slot's mounting ``R_mount`` (IMU axes to body). SI units throughout: m/s^2,
 rad/s, s, degC; gimbal angles from the table are in degrees.
 
-Sensor model per triad: ``y = K x + b(t) + noise`` with ``K = I + M`` (row =
-output axis, column = input axis) and ``b(t)`` = initial bias + random walk +
-temperature coefficient x (T - mean T).
+Sensor model per triad: ``y = Q(K x + b(t) + noise)`` with ``K = I + M`` (row =
+output axis, column = input axis), ``b(t)`` = initial bias + random walk +
+temperature coefficient x (T - mean T), noise = white + bias instability
+(Gauss-Markov terms, ``noise.py``), and Q the output quantisation.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from turncal.drivers.sim.noise import GaussMarkov, GaussMarkovState, quantised
 
 FloatArray = NDArray[np.float64]
 
@@ -207,6 +210,8 @@ class ImuTruth:
     and the temperature drift move them during a run. Clock: the IMU's sample
     clock reads ``t * (1 + drift_ppm 1e-6) + offset`` at true time t. The
     output at a sample instant reflects the inputs ``group_delay_s`` earlier.
+    The bias instability terms are zero-mean noise about the bias; outputs are
+    rounded to multiples of ``*_quantum`` (0: not rounded).
     """
 
     serial: str
@@ -228,6 +233,10 @@ class ImuTruth:
     clock_drift_ppm: float = 0.0
     mounting: FloatArray = field(default_factory=lambda: np.eye(3))
     lever_arm_m: FloatArray = field(default_factory=lambda: np.zeros(3))
+    accel_bias_instability: tuple[GaussMarkov, ...] = ()
+    gyro_bias_instability: tuple[GaussMarkov, ...] = ()
+    accel_quantum: float = 0.0
+    gyro_quantum: float = 0.0
 
     def __post_init__(self) -> None:
         shapes = {
@@ -336,6 +345,8 @@ class ImuSimulator:
         self._last_t: float | None = None
         self._accel_walk = np.zeros(3)
         self._gyro_walk = np.zeros(3)
+        self._accel_instability = GaussMarkovState(truth.accel_bias_instability, rng)
+        self._gyro_instability = GaussMarkovState(truth.gyro_bias_instability, rng)
         self._walk_history: list[tuple[float, FloatArray, FloatArray]] = []
 
     def walk_history(self) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -390,6 +401,7 @@ class ImuSimulator:
             + accel_walk
             + warm * truth.accel_bias_tempco
             + accel_noise
+            + self._accel_instability.sample(steps)
         )
         gyro = (
             x.angular_rate @ truth.gyro_K.T
@@ -397,5 +409,10 @@ class ImuSimulator:
             + gyro_walk
             + warm * truth.gyro_bias_tempco
             + gyro_noise
+            + self._gyro_instability.sample(steps)
         )
-        return ImuOutputs(specific_force=accel, angular_rate=gyro, temperature_c=temperature)
+        return ImuOutputs(
+            specific_force=quantised(accel, truth.accel_quantum),
+            angular_rate=quantised(gyro, truth.gyro_quantum),
+            temperature_c=temperature,
+        )

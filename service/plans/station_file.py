@@ -173,10 +173,13 @@ class FoldersConfig(_Strict):
 
 
 class SimConfig(_Strict):
-    """Settings of the simulated bench (used when a driver or format is ``sim``)."""
+    """Settings of the simulated bench (used when a driver or format is ``sim``, and by
+    ``turncal sim``). ``noise``: "white" (white noise and a bias random walk) or
+    "mems" (also bias instability and output quantisation, drivers/sim/noise.py)."""
 
     speed: float = Field(default=100.0, gt=0.0, le=10000.0)
     seed: int = 1
+    noise: Literal["white", "mems"] = "white"
 
 
 class StationConfig(_Strict):

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from turncal.drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
+from turncal.drivers.sim.noise import NOISE_PRESETS
 from turncal.drivers.sim.truth import UnitTruth
 from turncal.service.calibration.calibrate import TRIADS, triad_rows
 from turncal.service.calibration.kinematics import mounting_matrix
@@ -39,6 +40,7 @@ def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
             truth,
             mounting=mounting_matrix(config.mounting_deg),
             lever_arm_m=np.asarray(config.lever_arm_m, dtype=float),
+            **NOISE_PRESETS[station.sim.noise],
         )
     return SimBench(
         Site(site.latitude_deg, gravity),

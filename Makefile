@@ -52,6 +52,8 @@ bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_api.py
 	$(BIN)/python bench/bench_report.py
 	$(BIN)/python bench/bench_sim_bench.py
+	$(BIN)/python bench/bench_samples.py
+	$(BIN)/python bench/bench_raw_memory.py
 
 clean:
 	rm -rf $(VENV)

@@ -52,6 +52,10 @@ DriveDemand = Literal["position", "rate"]
 
 MAX_BLOCK_S = 2.0
 """Longest stretch of samples (s, IMU clock) returned by one ``read_block``."""
+MAX_LATE_S = 10.0
+"""Sample-clock seconds a unit's samples may fall behind (its process short of CPU)
+before all but the last ``MAX_BLOCK_S`` of them are dropped: a unit sends each
+sample when it is taken, and a link drops what it cannot carry."""
 
 
 class SimClock:
@@ -449,9 +453,14 @@ class SimImuLink:
         self._rate_hz = rate_hz
 
     async def read_block(self, timeout_s: float) -> SampleBlock:
-        """Every due, undelivered sample (at most 2 s of them); wait for one if none is due."""
+        """Every due, undelivered sample (at most 2 s of them); wait for one if none is due.
+
+        Samples more than ``MAX_LATE_S`` overdue are dropped (the counter shows the gap).
+        """
         deadline = time.monotonic() + timeout_s
         await asyncio.sleep(0)
+        if self.overdue_s() > MAX_LATE_S:
+            self.drop_overdue(MAX_BLOCK_S)
         while True:
             rate_hz = self._streaming_rate()
             now = self._bench.now()

@@ -13,19 +13,13 @@ STREAM_PERIOD_S = 0.005
 """Shortest wall time between two blocks of samples, while the stream keeps up."""
 READ_TIMEOUT_S = 0.5
 """Wall seconds the streaming loop waits for a sample before it looks again."""
-MAX_LATE_S = 10.0
-"""Sample-clock seconds a unit's samples may fall behind before all but the last
-``MAX_BLOCK_S`` of them are dropped."""
 
 
 class StreamingLink(Imu, Protocol):
-    """An IMU link that says how far behind it is and can skip what is overdue (``SimImuLink``)."""
+    """An IMU link that says how far behind it is (``SimImuLink``)."""
 
     def overdue_s(self) -> float:
         """Sample-clock seconds since the oldest undelivered sample fell due."""
-
-    def drop_overdue(self, keep_s: float) -> int:
-        """Skip the undelivered samples that fell due more than ``keep_s`` ago; how many."""
 
 
 async def stream_blocks(link: StreamingLink, emit: Callable[[SampleBlock], None]) -> None:
@@ -34,17 +28,15 @@ async def stream_blocks(link: StreamingLink, emit: Callable[[SampleBlock], None]
 
     A unit sends each sample when it is taken; the simulator makes them when its loop
     gets to it, at most ``MAX_BLOCK_S`` of them a block. A loop that fell behind (its
-    process short of CPU) catches up at once, as a reader that stalled does; one that
-    stays more than ``MAX_LATE_S`` behind drops the overdue samples (the counters show
-    the gap), as a link drops what it cannot carry. A stream that stayed behind would
+    process short of CPU) catches up at once, as a reader that stalled does; the link
+    drops samples more than ``MAX_LATE_S`` overdue (the counters show the gap), as a
+    link drops what it cannot carry. A stream that stayed behind would
     make every arrival late by the same amount, which looks exactly like a clock offset
     to the receiver's clock map (docs/design.md section 2).
     """
     loop = asyncio.get_running_loop()
     while True:
         started = loop.time()
-        if link.overdue_s() > MAX_LATE_S:
-            link.drop_overdue(MAX_BLOCK_S)
         try:
             block = await link.read_block(READ_TIMEOUT_S)
         except ImuTimeout:

@@ -1,4 +1,4 @@
-# Limits for the simulated bench's units (service/simulated.py builds them with
+# Limits for the simulated bench's units (service/station/simulated_bench.py builds them with
 # ImuTruth.random in drivers/sim/imu_model.py). Report units: mg, deg/h, ppm (K diagonal), mrad (K off-diagonal).
 #
 # Spread of the simulated truths (1-sigma, normal, mean 0):
@@ -35,3 +35,9 @@ sigma_max:
   gyro.K.off: 5                   # mrad
 residual_rms_max: {accel: 0.2, gyro: 1000}   # mg, deg/h
 condition_max: {accel: 10, gyro: 100}
+# The simulated unit's datasheet noise ([sim] noise = "white"): white noise only; its
+# bias random walk (accel 2e-6 m/s^2/sqrt(s), gyro 2e-7 rad/s/sqrt(s)) is left to the
+# solver's own estimate from the residuals.
+noise:
+  accel: {white: 100}             # ug/sqrt(Hz)
+  gyro: {white: 0.005}            # deg/s/sqrt(Hz)

@@ -44,6 +44,11 @@ class StartRun(Body):
     profiles: list[Annotated[str, Field(min_length=1, max_length=256)]] = Field(
         min_length=1, max_length=8, description="Profile names, run in order."
     )
+    mode: Literal["windows", "samples"] | None = Field(
+        default=None,
+        description="Solver mode: windows (window means, the paper's method) or samples "
+        "(every sample of the rate windows as well); default the station file's.",
+    )
 
 
 class Approval(Body):
@@ -91,7 +96,8 @@ class WindowView(BaseModel):
     """One committed window of one slot (``service.records.WindowRecord``).
 
     Vectors are in the IMU's axes: specific force m/s^2, angular rate rad/s;
-    table angles deg, rates deg/s; times s; temperature degrees Celsius.
+    table angles deg, rates deg/s; times s; temperature degrees Celsius. Every field
+    of the record but its ``rate_moments`` (the samples mode's solver input).
     """
 
     id: int | None
@@ -157,6 +163,9 @@ class CalibrationView(BaseModel):
     run_id: int
     created_at: str
     solver_version: str
+    solver_mode: Literal["windows", "samples"] = Field(
+        description="windows: window means (the paper's method); samples: every sample too."
+    )
     profile_hash: str
     active: bool
     approval: Literal["pending", "approved", "revoked"]

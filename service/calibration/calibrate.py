@@ -5,16 +5,25 @@ lever-arm terms to the specific force); gyro rows come from every window, with
 the reference's own timing sigma added to the measured standard error. With
 ``bias_drift`` (and window times recorded) each triad's bias may drift
 linearly; the bias then refers to the mean time of that triad's windows.
+
+The solver ``mode`` is "windows" (the window means alone, the paper's method)
+or "samples": the gyro triad then also uses every sample of its rate windows
+(``samples_solver.py``); the accelerometer triad is solved from its static
+windows as in the windows mode (a rotating window's specific force needs the
+slot's lever arm, which is not estimated yet).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Final, Literal
 
 import numpy as np
 
+from turncal.service.calibration.noise_model import TriadNoise, instability_covariance
 from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from turncal.service.calibration.samples_solver import solve_samples
 from turncal.service.calibration.solver import (
     SOLVER_VERSION,
     SolverError,
@@ -28,6 +37,8 @@ from turncal.service.calibration.solver import (
 DEG = np.pi / 180.0
 G_STANDARD = 9.80665
 TRIADS = ("accel", "gyro")
+SolverMode = Literal["windows", "samples"]
+SOLVER_MODES: Final[tuple[SolverMode, ...]] = ("windows", "samples")
 
 
 @dataclass(frozen=True)
@@ -46,6 +57,15 @@ class TriadRows:
         if any(t is None for t in times):
             return None
         return np.array(times, dtype=float)
+
+    @property
+    def span_s(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Each window's start and end on the IMU clock (s), or None without window times."""
+        times = self.times
+        if times is None:
+            return None
+        half = np.array([w.duration_s for w in self.windows]) / 2.0
+        return times - half, times + half
 
 
 def triad_rows(windows: Sequence[WindowRecord], triad: str) -> TriadRows:
@@ -72,17 +92,33 @@ def triad_rows(windows: Sequence[WindowRecord], triad: str) -> TriadRows:
 
 
 def solve_windows(
-    windows: Sequence[WindowRecord], bias_drift: bool = True
+    windows: Sequence[WindowRecord],
+    bias_drift: bool = True,
+    noise: Mapping[str, TriadNoise] | None = None,
+    mode: SolverMode = "windows",
 ) -> dict[str, TriadSolution]:
-    """Solve both triads of one unit; raises SolverError naming the triad."""
+    """Solve both triads of one unit in ``mode``; raises SolverError naming the triad.
+
+    ``noise`` is the part's stated noise per triad (None: none stated); the
+    windows' correlated noise is then weighed in (``gls.py``).
+    """
     solutions = {}
     for triad in TRIADS:
         rows = triad_rows(windows, triad)
         times = rows.times if bias_drift else None
+        span = rows.span_s
+        terms = () if noise is None or triad not in noise else noise[triad].instability
+        stated = None if span is None or not terms else instability_covariance(terms, *span)
         try:
-            solutions[triad] = solve_triad(
-                rows.reference, rows.measured, rows.standard_error, times
-            )
+            if mode == "samples" and triad == "gyro":
+                moments = [w.rate_moments for w in rows.windows]
+                solutions[triad] = solve_samples(
+                    rows.reference, rows.measured, rows.standard_error, moments, times, stated, span
+                )
+            else:
+                solutions[triad] = solve_triad(
+                    rows.reference, rows.measured, rows.standard_error, times, stated, span
+                )
         except SolverError as failure:
             raise SolverError(f"{triad}: {failure}") from None
     return solutions
@@ -99,9 +135,11 @@ def calibration_record(
     profile_hash: str,
     windows: Sequence[WindowRecord],
     bias_drift: bool = True,
+    noise: Mapping[str, TriadNoise] | None = None,
+    mode: SolverMode = "windows",
 ) -> CalibrationRecord:
     """Solve a unit's windows into an unsaved calibration record (version set by the store)."""
-    solutions = solve_windows(windows, bias_drift)
+    solutions = solve_windows(windows, bias_drift, noise, mode)
     params: dict[str, ParameterEstimate] = {}
     drift: dict[str, ParameterEstimate] = {}
     condition: dict[str, float] = {}
@@ -122,4 +160,5 @@ def calibration_record(
         condition=condition,
         window_ids=[w.id for w in windows if w.id is not None],
         bias_drift=drift,
+        solver_mode=mode,
     )

@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from turncal.service.calibration.moments import RateMoments
+
 WindowKind = Literal["static", "rate"]
 
 Vector3 = tuple[float, float, float]
@@ -23,7 +25,9 @@ class WindowRecord:
     measured mean from the window's own noise; ``reference_rate_sigma`` is the
     1-sigma of the gyro reference from the residual time-alignment uncertainty.
     ``sample_time_s`` is the window's mean sample time on the slot's IMU clock
-    (None for windows stored before it was recorded).
+    (None for windows stored before it was recorded). ``rate_moments`` are a
+    rate window's centred per-sample moments for the samples mode (None for
+    static windows and windows stored before they were recorded).
     """
 
     run_id: int
@@ -51,6 +55,7 @@ class WindowRecord:
     time_offset_sigma_s: float = 0.0
     rejected_frames: int = 0
     lost_samples: int = 0
+    rate_moments: RateMoments | None = field(default=None, compare=False)
     id: int | None = None
 
 
@@ -71,7 +76,8 @@ class CalibrationRecord:
     the biases in ``params`` then refer to the mean time of the triad's windows.
     ``passed`` and ``failures`` are the verdict against the limits of ``part``
     (version ``limits_version``), fixed when the version is created; None when
-    the part has no limits on file.
+    the part has no limits on file. ``solver_mode`` is how the solver used the windows:
+    "windows" (their means, the paper's method) or "samples" (``samples_solver.py``).
     """
 
     serial: str
@@ -90,3 +96,4 @@ class CalibrationRecord:
     limits_version: int | None = None
     passed: bool | None = None
     failures: list[dict[str, Any]] = field(default_factory=list)
+    solver_mode: str = "windows"

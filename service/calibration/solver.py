@@ -20,6 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 
+from turncal.service.calibration.gls import fit_axis
+from turncal.service.calibration.noise_model import BiasInstability
+
 FloatArray = NDArray[np.float64]
 
 SOLVER_VERSION = "1.1.0"
@@ -38,6 +41,10 @@ class TriadSolution:
     axis; sigmas are scaled by ``sqrt(max(1, variance_factor))`` so that they
     stay honest when the scatter exceeds the measured window noise.
     ``bias_drift`` is per second, None when the drift was not modelled.
+    ``extra`` is, per output axis, the bias-instability term the residuals
+    asked for beyond the stated noise (``gls.py``; sigma 0: none).
+    ``samples_rejected`` are the rows whose samples the samples mode set aside
+    (``samples_solver.py``), their means kept.
     """
 
     bias: FloatArray
@@ -49,6 +56,8 @@ class TriadSolution:
     variance_factor: FloatArray
     bias_drift: FloatArray | None = None
     bias_drift_sigma: FloatArray | None = None
+    extra: tuple[BiasInstability, ...] = ()
+    samples_rejected: tuple[int, ...] = ()
 
     def apply(self, measured: FloatArray) -> FloatArray:
         """Calibrated input ``x_hat = K^-1 (y - b)`` for outputs of shape (..., 3)."""
@@ -117,13 +126,18 @@ def solve_triad(
     measured: FloatArray,
     standard_error: FloatArray | None = None,
     time_s: FloatArray | None = None,
+    stated: FloatArray | None = None,
+    span_s: tuple[FloatArray, FloatArray] | None = None,
 ) -> TriadSolution:
     """Solve ``measured = K reference + b (+ drift (t - t_mean))`` for one triad.
 
     ``reference`` and ``measured`` are (n, 3) window means; ``standard_error``
     is the (n, 3) 1-sigma of each measured mean (None: equal weights, sigma
     from the residuals alone); ``time_s`` the (n,) window times to model a
-    linear bias drift (None: constant bias, the paper's model).
+    linear bias drift (None: constant bias, the paper's model). With standard
+    errors, ``stated`` is the (n, n) covariance of the means from the stated
+    bias instability (each axis alike) and ``span_s`` the windows' start and
+    end times, for the extra term the residuals ask for (``gls.py``).
     """
     reference, measured, errors = _validated(reference, measured, standard_error)
     n = len(reference)
@@ -141,15 +155,19 @@ def solve_triad(
     X = np.empty((width, 3))
     sigma = np.empty((width, 3))
     variance_factor = np.empty(3)
+    extra: list[BiasInstability] = []
     for axis in range(3):
-        weights = 1.0 / errors[:, axis] ** 2
-        root = np.sqrt(weights)
-        X[:, axis] = np.linalg.lstsq(A * root[:, None], measured[:, axis] * root, rcond=None)[0]
-        weighted_residual = (measured[:, axis] - A @ X[:, axis]) * root
-        chi2_per_dof = float(weighted_residual @ weighted_residual) / (n - width)
-        variance_factor[axis] = chi2_per_dof
-        scale = chi2_per_dof if standard_error is None else max(1.0, chi2_per_dof)
-        sigma[:, axis] = np.sqrt(np.diag(parameter_covariance(A, weights)) * scale)
+        if standard_error is None:  # equal weights, the scatter alone sets the sigmas
+            X[:, axis] = np.linalg.lstsq(A, measured[:, axis], rcond=None)[0]
+            residual = measured[:, axis] - A @ X[:, axis]
+            variance_factor[axis] = float(residual @ residual) / (n - width)
+            covariance = parameter_covariance(A, np.ones(n)) * variance_factor[axis]
+        else:
+            fit = fit_axis(A, measured[:, axis], errors[:, axis] ** 2, stated, span_s)
+            X[:, axis], covariance = fit.estimate, fit.covariance
+            variance_factor[axis] = fit.variance_factor
+            extra.append(fit.extra)
+        sigma[:, axis] = np.sqrt(np.diag(covariance))
     residuals = measured - A @ X
     drift = time_s is not None
     return TriadSolution(
@@ -162,6 +180,7 @@ def solve_triad(
         variance_factor=variance_factor,
         bias_drift=X[1].copy() if drift else None,
         bias_drift_sigma=sigma[1].copy() if drift else None,
+        extra=tuple(extra),
     )
 
 

@@ -174,7 +174,7 @@ def _projector_residual(basis: FloatArray, columns: FloatArray) -> FloatArray:
     return result
 
 
-def _parameter_derivatives(
+def parameter_derivatives(
     angle_partials: FloatArray, axis_rate_deg_s: FloatArray, tau: FloatArray
 ) -> list[FloatArray]:
     """Predicted rate's derivatives (n, 3) for (offset, scale, phase x3)."""
@@ -182,6 +182,8 @@ def _parameter_derivatives(
     return [along_trajectory, along_trajectory * tau[:, None], *angle_partials]
 
 
+PRIOR_SCALE_SIGMA = 1e-4
+"""Prior 1-sigma of the IMU clock's rate error against the table's, in a window."""
 COARSE_SPAN_SIGMAS = 4.0
 """The coarse offset search covers this many prior sigmas either side of zero."""
 COARSE_STEP_DEG = 45.0
@@ -234,7 +236,7 @@ def estimate_time_base(
     predict: Prediction,
     prior_offset_sigma_s: float,
     prior_phase_sigma_deg: FloatArray,
-    prior_scale_sigma: float = 1e-4,
+    prior_scale_sigma: float = PRIOR_SCALE_SIGMA,
     iterations: int = 30,
     start_offset_s: float = 0.0,
 ) -> TimeBase:
@@ -265,7 +267,7 @@ def estimate_time_base(
     for _ in range(iterations):
         rate, angle_partials = predict(float(state[0]), float(state[1]), state[2:])
         basis = np.column_stack([np.ones(n), rate])
-        columns = np.column_stack(_parameter_derivatives(angle_partials, rates, tau))
+        columns = np.column_stack(parameter_derivatives(angle_partials, rates, tau))
         sensitivity = _projector_residual(basis, columns)
         residual = _projector_residual(basis, measured).T.ravel()
         jacobian = np.column_stack(
@@ -293,6 +295,6 @@ def estimate_time_base(
         )
     full_covariance = np.zeros((5, 5))
     full_covariance[np.ix_(free, free)] = covariance
-    derivatives = _parameter_derivatives(angle_partials, rates, tau)  # of the last iterate
+    derivatives = parameter_derivatives(angle_partials, rates, tau)  # of the last iterate
     mean_sensitivity = np.stack([d.mean(axis=0) for d in derivatives], axis=-1)
     return TimeBase(float(state[0]), float(state[1]), state[2:], full_covariance, mean_sensitivity)

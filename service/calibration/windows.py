@@ -13,9 +13,11 @@ from numpy.typing import NDArray
 
 from turncal.service.calibration import kinematics
 from turncal.service.calibration.kinematics import Geometry
+from turncal.service.calibration.moments import RateMoments, rate_moments
 from turncal.service.calibration.records import Vector3, WindowKind, WindowRecord
 from turncal.service.calibration.timing import (
     COARSE_SAMPLES,
+    PRIOR_SCALE_SIGMA,
     ClockMap,
     TimeBase,
     TimeBaseError,
@@ -23,6 +25,7 @@ from turncal.service.calibration.timing import (
     coarse_offset,
     estimate_time_base,
     fit_clock,
+    parameter_derivatives,
 )
 
 FloatArray = NDArray[np.float64]
@@ -232,6 +235,7 @@ def reduce_window(
         rate_std = samples.angular_rate.std(axis=0, ddof=1)
         rate_sigma = np.zeros(3)
         start_position, mean_rate = angles, np.zeros(3)
+        moments: RateMoments | None = None
     else:
         fit = _fit_trajectory(track, clock)
         tau = samples.sample_time_s - fit.t_ref_s
@@ -288,6 +292,17 @@ def reduce_window(
             )
         rate_sigma = time_base.reference_sigma()
         start_position, mean_rate = position[0], fit.rate_deg_s
+        _, partials = predict(time_base.offset_s, time_base.scale, time_base.phase_deg)
+        moments = rate_moments(
+            rate,
+            samples.angular_rate,
+            np.stack(parameter_derivatives(partials, fit.rate_deg_s, tau), axis=-1),
+            samples.sample_time_s,
+            np.concatenate([[time_base.offset_s, time_base.scale], time_base.phase_deg]),
+            np.concatenate([[clock.spread_s, PRIOR_SCALE_SIGMA], fit.angle_sigma_deg]),
+            np.sqrt(np.diag(time_base.covariance)),
+            float(np.deg2rad(np.max(np.abs(fit.rate_deg_s[1:])))),
+        )
     sqrt_n = np.sqrt(n)
     duration = float(samples.sample_time_s[-1] - samples.sample_time_s[0])
     return WindowRecord(
@@ -316,6 +331,7 @@ def reduce_window(
         time_offset_sigma_s=time_base.offset_sigma_s,
         rejected_frames=header.rejected_frames,
         lost_samples=header.lost_samples,
+        rate_moments=moments,
     )
 
 

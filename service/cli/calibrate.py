@@ -9,11 +9,13 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
+from turncal.service.calibration.calibrate import SOLVER_MODES
 from turncal.service.cli.common import (
     FAILED,
     ConfigOption,
     DbOption,
     JsonOption,
+    ModeOption,
     UsageError,
     console,
     err_console,
@@ -31,14 +33,16 @@ from turncal.service.cli.output import (
     result_json,
     run_exit_code,
     sigma_table,
+    verdict_line,
     write_json,
 )
 from turncal.service.plans.design import NoiseSpec, accept_plan, check_plan
 from turncal.service.plans.search_path import SearchPath, load_profile
 from turncal.service.plans.station_file import StationConfig, default_sim_station, load_station
+from turncal.service.plans.targets import PAPER_PLANS, compare
 from turncal.service.sim.demo import run_demo
 from turncal.service.station.connections import apply_overrides, build_drivers
-from turncal.service.station.runner import RunContext, execute_run, solve_run
+from turncal.service.station.runner import RunContext, execute_run, recorded_station, solve_run
 from turncal.service.station.sequencer import RunHooks
 from turncal.service.station.simulated_bench import bench_truths
 from turncal.service.store.runs import SlotRequest
@@ -119,6 +123,7 @@ def run(
     part: Annotated[
         str, typer.Option(help="Part number of the units (judged against its limits file).")
     ] = "",
+    mode: ModeOption = None,
     json_out: JsonOption = None,
     db: DbOption = None,
 ) -> None:
@@ -132,14 +137,16 @@ def run(
             station = simulated_station(max(serials), speed)
         else:
             station = apply_overrides(load_station(chosen), turntable, imu or [])
+        station = station.with_solver_mode(mode)
         search = SearchPath.of(station)
-        plan = accept_plan([load_profile(name, search) for name in profile], station)
-        if part:
-            search.part(part)  # an unknown or invalid part file is refused before anything moves
+        # an unknown or invalid part file is refused before anything moves, and so is a
+        # plan whose predicted sigmas the part's limits would fail
+        limits = search.part(part) if part else None
+        plan = accept_plan([load_profile(name, search) for name in profile], station, limits)
         requests = [SlotRequest(slot, s, lot, part) for slot, s in sorted(serials.items())]
         drivers = build_drivers(station, serials)
         with opened_store(db) as (store, raw_dir), progress_bar() as progress:
-            context = RunContext(station, drivers, store, raw_dir, search.judge if part else None)
+            context = RunContext(station, drivers, store, raw_dir, search.part if part else None)
             hooks = RunHooks(progress=progress_printer(progress))
             result = asyncio.run(execute_run(context, requests, plan, hooks))
             bench = drivers.bench
@@ -149,11 +156,15 @@ def run(
         raise typer.Exit(run_exit_code(result))
 
 
-def solve(run_id: int, db: DbOption = None) -> None:
+def solve(run_id: int, mode: ModeOption = None, db: DbOption = None) -> None:
     """Solve a stored run again: a new calibration version for each of its units."""
     with exit_codes(), opened_store(db, existing=True) as (store, _):
-        for slot, record in solve_run(store, run_id).items():
-            console.print(f"slot {slot}: unit {record.serial} calibration v{record.version}")
+        search = SearchPath.of(recorded_station(store.run(run_id)))
+        for slot, record in solve_run(store, run_id, search.part, mode).items():
+            console.print(
+                f"slot {slot}: unit {record.serial} calibration v{record.version} "
+                f"({record.solver_mode} mode)"
+            )
 
 
 @profile_app.command("check")
@@ -162,13 +173,28 @@ def profile_check(
     imu_noise: Annotated[
         str, typer.Option("--imu-noise", help="e.g. accel_ug=100,gyro_dps=0.005 (per sqrt(Hz)).")
     ] = "",
+    target: Annotated[
+        str | None,
+        typer.Option(
+            help="'paper' (its two plans, window means) or PROFILE+PROFILE: does this plan "
+            "reach that precision? Exit 1 if not, in the station's (or --mode's) mode."
+        ),
+    ] = None,
+    mode: ModeOption = None,
     config: ConfigOption = None,
 ) -> None:
-    """Predict rank, condition, parameter sigmas and run time before anything moves."""
+    """Predict rank, condition, parameter sigmas (both solver modes) and run time before
+    anything moves."""
     with exit_codes():
-        station = load_station(config) if config else default_sim_station()
-        plan = [load_profile(name, SearchPath.of(station)) for name in profiles]
-        check = check_plan(plan, station, NoiseSpec.parse(imu_noise))
+        station = (load_station(config) if config else default_sim_station()).with_solver_mode(mode)
+        search = SearchPath.of(station)
+        noise = NoiseSpec.parse(imu_noise)
+        check = check_plan([load_profile(name, search) for name in profiles], station, noise)
+        goal = None
+        if target is not None:
+            names = PAPER_PLANS if target == "paper" else tuple(target.split("+"))
+            aimed = check_plan([load_profile(name, search) for name in names], station, noise)
+            goal = ("+".join(names), aimed)
     for triad, design in check.triads.items():
         if design is None:
             console.print(f"{triad}: not calibrated by this plan (no rows)")
@@ -177,13 +203,21 @@ def profile_check(
             f"{triad}: {design.rows} windows, rank {design.rank}, condition {design.condition:.2f}"
         )
         if design.sigma:
-            console.print(sigma_table(triad, design.sigma))
+            console.print(sigma_table(triad, design.sigma, design.samples_sigma))
     drift = "modelled" if station.solver.bias_drift else "not modelled"
     minutes = f"{check.total_time_s / 60:.1f} min ({check.dwell_s / 60:.1f} min dwell)"
     console.print(f"total run time {minutes}; bias drift {drift}")
+    missed = False
+    if goal is not None:
+        name, aimed = goal
+        console.print(f"target {name} (window means), {aimed.total_time_s / 60:.1f} min:")
+        for each in SOLVER_MODES:
+            verdict = compare(check, aimed, each)
+            missed |= each == station.solver.mode and not verdict.reached
+            console.print("  " + verdict_line(verdict), highlight=False, soft_wrap=True)
     for problem in check.errors:
         err_console.print(f"[red]rejected:[/red] {escape(problem)}", highlight=False)
-    if check.errors:
+    if check.errors or missed:
         raise typer.Exit(FAILED)
 
 

@@ -19,6 +19,7 @@ from turncal.drivers.imu import ImuError
 from turncal.drivers.link import LinkError
 from turncal.drivers.modbus_client import ModbusError
 from turncal.drivers.turntable import TurntableError
+from turncal.service.calibration.calibrate import SolverMode
 from turncal.service.calibration.solver import SolverError
 from turncal.service.plans.design import NoiseSpecError, PlanRefused
 from turncal.service.plans.parts import PartError
@@ -81,6 +82,14 @@ DbOption = Annotated[
 ]
 ConfigOption = Annotated[
     Path | None, typer.Option("--config", envvar="TURNCAL_CONFIG", help="Station TOML.")
+]
+ModeOption = Annotated[
+    SolverMode | None,
+    typer.Option(
+        "--mode",
+        help="Solver mode: windows (means, the paper's) or samples (every sample); "
+        "default the station file's \\[solver] mode.",
+    ),
 ]
 JsonOption = Annotated[
     Path | None, typer.Option("--json", metavar="OUT", help="Write the result here (- stdout).")

@@ -18,6 +18,7 @@ from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.calibration.units import drift_in_report_units, report_scale, report_value
 from turncal.service.cli.common import FAILED, PASSED, UsageError, err_console
 from turncal.service.plans.search_path import Folder, Found
+from turncal.service.plans.targets import BIAS_FACTOR, TargetVerdict
 from turncal.service.station import sequencer
 from turncal.service.station.runner import RunResult
 
@@ -155,15 +156,40 @@ def write_json(path: Path | None, payload: dict[str, Any]) -> None:
         raise UsageError(f"cannot write the result to {path}: {error.strerror or error}") from None
 
 
-def sigma_table(triad: str, sigma: Mapping[str, float]) -> Table:
-    """Predicted 1-sigmas as a matrix: one row per output axis, bias then K columns."""
+def sigma_table(
+    triad: str, sigma: Mapping[str, float], samples_sigma: Mapping[str, float] | None = None
+) -> Table:
+    """Predicted 1-sigmas as a matrix: one row per output axis, bias then K columns; with
+    ``samples_sigma`` different from ``sigma``, a row per axis for each solver mode."""
     bias_unit = report_scale(f"{triad}.b.x")[1]
-    table = Table(f"{triad} axis", f"bias ({bias_unit})", *(f"K .{column}" for column in "xyz"))
+    modes = [("windows", sigma)]
+    if samples_sigma and samples_sigma != sigma:
+        modes.append(("samples", samples_sigma))
+    else:
+        modes = [("both", sigma)]
+    table = Table(
+        f"{triad} axis", "mode", f"bias ({bias_unit})", *(f"K .{column}" for column in "xyz")
+    )
     table.caption = "K: ppm on the diagonal, mrad off it"
     for row in "xyz":
-        cells = [sigma[f"{triad}.b.{row}"], *(sigma[f"{triad}.K.{row}{col}"] for col in "xyz")]
-        table.add_row(row, *(f"{value:.4g}" for value in cells))
+        for mode, values in modes:
+            cells = [
+                values[f"{triad}.b.{row}"],
+                *(values[f"{triad}.K.{row}{col}"] for col in "xyz"),
+            ]
+            table.add_row(row, mode, *(f"{value:.4g}" for value in cells))
     return table
+
+
+def verdict_line(verdict: TargetVerdict) -> str:
+    """One mode's comparison with a target, as ``turncal profile check --target`` prints it."""
+    K_name, K_ratio = verdict.worst_matrix
+    bias_name, bias_ratio = verdict.worst_bias
+    said = "reaches it" if verdict.reached else "misses it"
+    return (
+        f"{verdict.mode} mode {said}: K sigma up to {K_ratio:.2f}x the target's ({K_name}), "
+        f"bias up to {bias_ratio:.2f}x ({bias_name}; {BIAS_FACTOR}x allowed)"
+    )
 
 
 def listing_lines(found: Sequence[Found], folders: Sequence[Folder]) -> list[str]:

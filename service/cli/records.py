@@ -57,7 +57,7 @@ def show(serial: str, db: DbOption = None) -> None:
                 str(record.version),
                 str(record.run_id),
                 record.created_at,
-                record.solver_version,
+                f"{record.solver_version} {record.solver_mode}",
                 record.profile_hash[:12],
                 verdict(record.passed),
                 "*" if record.version == active else "",

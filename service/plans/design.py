@@ -6,25 +6,37 @@ check every run passes, and its ``CheckedPlan`` travels with the run.
 Rows come from the kinematics of the planned steps (never from nominal
 numbers); predicted window noise is ``density / sqrt(dwell)`` from the IMU's
 noise spec. Report units: accel bias mg, gyro bias deg/h, K ppm (diagonal), mrad (off-diagonal).
+
+Both solver modes are predicted. For the samples mode each planned rate window
+is sampled at ``PREDICTION_RATE_HZ`` along its commanded trajectory, with the
+white noise that the density gives at that rate, and solved for K, b and each
+window's time offset and clock scale (``calibration/samples_solver.py``); the
+table axes' phases are taken as known (a single-frame read; drives read one
+after another add a little).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
 
 from turncal.service.calibration import kinematics
 from turncal.service.calibration.kinematics import Geometry
+from turncal.service.calibration.moments import RateMoments, planned_moments
+from turncal.service.calibration.samples_solver import predicted_sigma
 from turncal.service.calibration.solver import (
     design_condition,
     design_matrix,
     parameter_covariance,
     parameter_names,
 )
+from turncal.service.calibration.timing import PRIOR_SCALE_SIGMA
 from turncal.service.calibration.units import report_scale
+from turncal.service.plans.parts import PartLimits
 from turncal.service.plans.profiles import (
     Profile,
     RateStep,
@@ -38,6 +50,11 @@ from turncal.service.plans.station_file import StationConfig, g_local
 FloatArray = NDArray[np.float64]
 G_STANDARD = 9.80665
 DEG = np.pi / 180.0
+PREDICTION_RATE_HZ = 50.0
+"""Sample rate of a planned rate window's predicted samples (the information does not
+depend on it: the per-sample variance grows with it)."""
+PREDICTED_OFFSET_PRIOR_S = 0.005
+"""Prior 1-sigma of a planned window's time offset (a window's clock spread is milliseconds)."""
 
 
 class NoiseSpecError(ValueError):
@@ -70,12 +87,14 @@ class NoiseSpec:
 
 @dataclass(frozen=True)
 class TriadDesign:
-    """Predicted design of one triad: rows, rank, condition, 1-sigma per parameter."""
+    """Predicted design of one triad: rows, rank, condition, and 1-sigma per parameter in
+    the windows mode and in the samples mode (report units; empty when not predicted)."""
 
     rows: int
     rank: int
     condition: float
     sigma: dict[str, float]
+    samples_sigma: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -88,24 +107,54 @@ class PlanCheck:
     errors: list[str]
 
 
-def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> FloatArray:
-    """Mean table rate over the planned window (rad/s, body), from the start angles."""
+def _window_angles(
+    step: RateStep, accel_deg_s2: float, count: int
+) -> tuple[FloatArray, FloatArray]:
+    """Times (count,) from the window's start (s) and axis angles (count, 3) in degrees."""
     rates = np.asarray(step.rates_deg_s)
     ramp_travel = np.sign(rates) * rates**2 / (2 * accel_deg_s2)
     window_start = np.asarray(step.start_deg) + ramp_travel + rates * step.spin_up_s
-    time = np.linspace(0.0, step.dwell_s, 2001)
-    angles = window_start + np.outer(time, rates)
-    gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(rates), angles.shape)
+    time = np.linspace(0.0, step.dwell_s, count)
+    return time, window_start + np.outer(time, rates)
+
+
+def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> FloatArray:
+    """Mean table rate over the planned window (rad/s, body), from the start angles."""
+    _, angles = _window_angles(step, accel_deg_s2, 2001)
+    gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
     rate = kinematics.body_rate(geometry, geometry.gimbal_angles_rad(angles), gimbal_rates)
     return np.asarray(rate.mean(axis=0), dtype=np.float64)
 
 
-Row = tuple[FloatArray, float, float]
-"""(reference in SI units, dwell s, predicted window mid time s)."""
+def _planned_moments(
+    geometry: Geometry, step: RateStep, accel_deg_s2: float, earth: FloatArray, density: float
+) -> RateMoments:
+    """The centred samples a planned rate window would give (rad/s, body axes)."""
+    count = max(2001, int(step.dwell_s * PREDICTION_RATE_HZ))
+    time, angles = _window_angles(step, accel_deg_s2, count)
+    gimbal = geometry.gimbal_angles_rad(angles)
+    gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
+    table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rates)
+    rate = kinematics.angular_rate_reference(kinematics.C_nb(geometry, gimbal), earth, table_rate)
+    derivative = np.gradient(rate, time, axis=0)
+    columns = np.zeros((count, 3, 5))
+    columns[:, :, 0] = derivative
+    columns[:, :, 1] = derivative * (time - time.mean())[:, None]
+    prior = np.array([PREDICTED_OFFSET_PRIOR_S, PRIOR_SCALE_SIGMA, 0.0, 0.0, 0.0])
+    sample_rate = (count - 1) / step.dwell_s
+    rotation = float(np.deg2rad(np.max(np.abs(step.rates_deg_s[1:]))))
+    return planned_moments(rate, columns, time, prior, density**2 * sample_rate, rotation)
 
 
-def _references(profiles: Sequence[Profile], station: StationConfig) -> tuple[list[Row], list[Row]]:
-    """Rows for the accel and the gyro triads, in SI units."""
+Row = tuple[FloatArray, float, float, RateStep | None]
+"""(reference in SI units, dwell s, predicted window mid time s, the rate step or None)."""
+
+
+def planned_rows(
+    profiles: Sequence[Profile], station: StationConfig
+) -> tuple[list[Row], list[Row]]:
+    """The planned rows of the accel and the gyro triads: (reference in SI units, dwell s,
+    predicted window mid time s), from the kinematics of the planned steps."""
     table = station.turntable
     geometry = Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2]))
     g = g_local(station.site)
@@ -122,33 +171,60 @@ def _references(profiles: Sequence[Profile], station: StationConfig) -> tuple[li
             if isinstance(step, StaticStep):
                 attitude = kinematics.C_nb(geometry, geometry.gimbal_angles_rad(step.angles_deg))
                 force = kinematics.specific_force_body(attitude, g)
-                accel_rows.append((force, step.dwell_s, middle))
-                gyro_rows.append((attitude.T @ earth, step.dwell_s, middle))
+                accel_rows.append((force, step.dwell_s, middle, None))
+                gyro_rows.append((attitude.T @ earth, step.dwell_s, middle, None))
             else:
                 table_rate = _mean_body_rate(geometry, step, accel_limit)
                 start = kinematics.C_nb(geometry, geometry.gimbal_angles_rad(step.start_deg))
-                gyro_rows.append((start.T @ earth + table_rate, step.dwell_s, middle))
+                gyro_rows.append((start.T @ earth + table_rate, step.dwell_s, middle, step))
     return accel_rows, gyro_rows
 
 
-def _triad(triad: str, rows: list[Row], density: float, bias_drift: bool) -> TriadDesign:
+def _report(triad: str, bias_sigma: FloatArray, K_sigma: FloatArray) -> dict[str, float]:
+    """Sigmas (SI) of b (3,) and K (3, 3) by parameter name, in report units."""
+    names = parameter_names(triad)
+    values = np.concatenate([bias_sigma, K_sigma.ravel()])
+    return {
+        name: float(value * report_scale(name)[0])
+        for name, value in zip(names, values, strict=True)
+    }
+
+
+def _triad(triad: str, rows: list[Row], density: float, station: StationConfig) -> TriadDesign:
     reference = np.array([row[0] for row in rows])
     dwell = np.array([row[1] for row in rows])
-    time = np.array([row[2] for row in rows]) if bias_drift else None
+    time = np.array([row[2] for row in rows]) if station.solver.bias_drift else None
     unit = G_STANDARD if triad == "accel" else DEG
     rank = int(np.linalg.matrix_rank(design_matrix(reference / unit)))
     sigma: dict[str, float] = {}
+    samples_sigma: dict[str, float] = {}
     design = design_matrix(reference, time)
     if rank == 4 and len(rows) > design.shape[1]:
-        standard = np.sqrt(np.diag(parameter_covariance(design, dwell / density**2)))
-        bias_sigma, K_sigmas = standard[0], standard[-3:]
-        names = parameter_names(triad)
-        for axis in range(3):
-            sigma[names[axis]] = float(bias_sigma * report_scale(names[axis])[0])
-            for column in range(3):
-                name = names[3 + 3 * axis + column]
-                sigma[name] = float(K_sigmas[column] * report_scale(name)[0])
-    return TriadDesign(len(rows), rank, design_condition(reference / unit), sigma)
+        standard = np.sqrt(parameter_covariance(design, dwell / density**2).diagonal())
+        K_sigma = np.broadcast_to(standard[-3:], (3, 3))
+        sigma = _report(triad, np.full(3, standard[0]), K_sigma)
+        samples_sigma = sigma
+        if triad == "gyro":
+            samples_sigma = _report(triad, *_samples_sigma(rows, density, station, time))
+    condition = design_condition(reference / unit)
+    return TriadDesign(len(rows), rank, condition, sigma, samples_sigma)
+
+
+def _samples_sigma(
+    rows: list[Row], density: float, station: StationConfig, time: FloatArray | None
+) -> tuple[FloatArray, FloatArray]:
+    """Predicted b and K sigmas of the gyro in the samples mode (SI units)."""
+    table = station.turntable
+    geometry = Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2]))
+    earth = kinematics.earth_rate_local(station.site.latitude_deg)
+    accel_limit = min(axis.accel_max_deg_s2 for axis in table.limits.axes())
+    moments = [
+        None if step is None else _planned_moments(geometry, step, accel_limit, earth, density)
+        for _, _, _, step in rows
+    ]
+    reference = np.array([row[0] for row in rows])
+    error = np.repeat((density / np.sqrt([row[1] for row in rows]))[:, None], 3, axis=1)
+    return predicted_sigma(reference, error, moments, time)
 
 
 def check_plan(
@@ -159,14 +235,14 @@ def check_plan(
     errors: list[str] = []
     for profile in profiles:
         errors += [f"{profile.name}: {e}" for e in check_limits(profile, station.turntable.limits)]
-    accel_rows, gyro_rows = _references(profiles, station)
+    accel_rows, gyro_rows = planned_rows(profiles, station)
     densities = {"accel": noise.accel_ug * 1e-6 * G_STANDARD, "gyro": noise.gyro_dps * DEG}
     triads: dict[str, TriadDesign | None] = {}
     for triad, rows in (("accel", accel_rows), ("gyro", gyro_rows)):
         if not rows:
             triads[triad] = None
             continue
-        design = _triad(triad, rows, densities[triad], station.solver.bias_drift)
+        design = _triad(triad, rows, densities[triad], station)
         triads[triad] = design
         if design.rank < 4:
             errors.append(f"{triad}: design matrix has rank {design.rank} < 4 ({design.rows} rows)")
@@ -206,12 +282,91 @@ class CheckedPlan:
         return combined_hash(self.profiles)
 
 
-def accept_plan(profiles: Sequence[Profile], station: StationConfig) -> CheckedPlan:
-    """The plan, checked once for a run: limits, rank, and windows for both triads."""
-    check = check_plan(profiles, station)
+UNDETERMINED: Final = {"accel.b": 10.0, "gyro.b": 360.0, "K.diag": 10_000.0, "K.off": 10.0}
+"""Predicted sigmas (report units: mg, deg/h, ppm, mrad) beyond which a plan is refused
+whatever the part: it does not determine that parameter."""
+
+
+def _limit_of(name: str) -> float:
+    triad, kind, element = name.split(".")
+    if kind == "b":
+        return UNDETERMINED[f"{triad}.b"]
+    return UNDETERMINED["K.diag" if element[0] == element[1] else "K.off"]
+
+
+def undetermined(check: PlanCheck, mode: str) -> list[str]:
+    """Parameters the plan leaves undetermined in ``mode`` (predicted sigma above
+    ``UNDETERMINED``): the plan cannot calibrate them however it is solved."""
+    problems = []
+    for design in check.triads.values():
+        if design is None:
+            continue
+        for name, sigma in (design.samples_sigma if mode == "samples" else design.sigma).items():
+            if sigma > _limit_of(name):
+                unit = report_scale(name)[1]
+                problems.append(
+                    f"{name} is not determined by this plan ({mode} mode): predicted sigma "
+                    f"{sigma:.4g} {unit}, above {_limit_of(name):g} {unit}"
+                )
+    return problems
+
+
+def part_problems(check: PlanCheck, part: PartLimits, mode: str) -> list[str]:
+    """Where the plan's predicted sigmas (in ``mode``) or conditions exceed the part's
+    limits on them: the calibration would fail its verdict before a window is taken."""
+    problems = []
+    for name, high in part.sigma_max.items():
+        design = check.triads.get(name.split(".")[0])
+        if design is None:
+            continue
+        sigmas = design.samples_sigma if mode == "samples" else design.sigma
+        if name in sigmas and sigmas[name] > high:
+            unit = report_scale(name)[1]
+            problems.append(
+                f"predicted sigma of {name} {sigmas[name]:.4g} {unit} is above part "
+                f"{part.part}'s limit {high:g} {unit} ({mode} mode)"
+            )
+    for triad, high in part.condition_max.items():
+        design = check.triads.get(triad)
+        if design is not None and design.condition > high:
+            problems.append(
+                f"{triad} condition {design.condition:.3g} is above part {part.part}'s limit "
+                f"{high:g}"
+            )
+    return problems
+
+
+def _noise_of(part: PartLimits | None) -> NoiseSpec | None:
+    """The part's stated white noise as a noise spec (unstated triads at the defaults)."""
+    if part is None:
+        return None
+    defaults = NoiseSpec()
+    accel, gyro = part.noise.get("accel"), part.noise.get("gyro")
+    accel_density = None if accel is None else accel.white_density
+    gyro_density = None if gyro is None else gyro.white_density
+    return NoiseSpec(
+        defaults.accel_ug if accel_density is None else accel_density / (1e-6 * G_STANDARD),
+        defaults.gyro_dps if gyro_density is None else gyro_density / DEG,
+    )
+
+
+def accept_plan(
+    profiles: Sequence[Profile], station: StationConfig, part: PartLimits | None = None
+) -> CheckedPlan:
+    """The plan, checked once for a run: limits, rank, windows for both triads, every
+    parameter determined (``UNDETERMINED``) in the station's solver mode, and with ``part``
+    its predicted sigmas and conditions against the part's limits."""
+    check = check_plan(profiles, station, _noise_of(part))
     missing = [f"{triad}: no windows in the plan" for triad, d in check.triads.items() if d is None]
-    if check.errors or missing:
-        raise PlanRefused("plan refused: " + "; ".join(check.errors + missing))
+    problems = check.errors + missing
+    if not problems:
+        problems += undetermined(check, station.solver.mode)
+        if problems and station.solver.mode == "windows" and not undetermined(check, "samples"):
+            problems.append("the samples mode determines every parameter (--mode samples)")
+    if part is not None and not problems:
+        problems += part_problems(check, part, station.solver.mode)
+    if problems:
+        raise PlanRefused("plan refused: " + "; ".join(problems))
     limits = station.turntable.limits
     durations = tuple(tuple(predict_step_durations(p, limits)) for p in profiles)
     return CheckedPlan(tuple(profiles), durations, check)

@@ -10,6 +10,7 @@ the file, the field and the value.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -17,9 +18,10 @@ from typing import Annotated, Literal, TypeVar
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from turncal.service.calibration.noise_model import BiasInstability, TriadNoise
 from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.calibration.solver import AXIS_NAMES, parameter_names
-from turncal.service.calibration.units import report_scale, report_value
+from turncal.service.calibration.units import G_STANDARD, report_scale, report_value
 from turncal.service.plans.profiles import read_yaml_mapping
 
 PART_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
@@ -84,6 +86,27 @@ Key = Annotated[str, AfterValidator(_known_key)]
 Interval = Annotated[list[Finite], Field(min_length=2, max_length=2), AfterValidator(_ordered)]
 
 
+class _TriadNoiseFile(BaseModel):
+    """A triad's noise as its datasheet states it, per axis: white noise density
+    (accel ug/sqrt(Hz), gyro deg/s/sqrt(Hz)) and bias instability terms
+    [std (accel ug, gyro deg/h), correlation time s]."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    white: Positive | None = None
+    bias_instability: list[Annotated[list[Positive], Field(min_length=2, max_length=2)]] = []
+
+    def in_si(self, triad: str) -> TriadNoise:
+        if triad == "accel":  # ug/sqrt(Hz) and ug
+            white_unit = bias_unit = 1e-6 * G_STANDARD
+        else:  # deg/s/sqrt(Hz) and deg/h
+            white_unit, bias_unit = math.radians(1.0), math.radians(1.0) / 3600.0
+        return TriadNoise(
+            None if self.white is None else self.white * white_unit,
+            tuple(BiasInstability(std * bias_unit, tau) for std, tau in self.bias_instability),
+        )
+
+
 class _PartFile(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
@@ -94,6 +117,7 @@ class _PartFile(BaseModel):
     sigma_max: dict[Key, Positive] = {}
     residual_rms_max: dict[Triad, Positive] = {}
     condition_max: dict[Triad, Annotated[float, Field(ge=1.0, allow_inf_nan=False)]] = {}
+    noise: dict[Triad, _TriadNoiseFile] = {}
 
     @field_validator("params")
     @classmethod
@@ -152,6 +176,8 @@ class PartLimits:
     sigma_max: dict[str, float]
     residual_rms_max: dict[str, float]
     condition_max: dict[str, float]
+    noise: dict[str, TriadNoise] = dataclasses.field(default_factory=dict)
+    """The datasheet's noise per triad (SI), which the solver weighs the windows with."""
 
     def evaluate(self, record: CalibrationRecord) -> Verdict:
         """Check every parameter, sigma, residual RMS and condition number of ``record``.
@@ -247,4 +273,5 @@ def load_part_file(path: Path, part: str) -> PartLimits:
         sigma_max=_expand(dict(spec.sigma_max)),
         residual_rms_max={triad: rms for triad, rms in spec.residual_rms_max.items()},
         condition_max={triad: most for triad, most in spec.condition_max.items()},
+        noise={triad: stated.in_si(triad) for triad, stated in spec.noise.items()},
     )

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 
-from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.plans.parts import (
     PART_PATTERN,
     PartError,
@@ -142,10 +141,6 @@ class SearchPath:
                 f"known parts: {known}"
             )
         return load_part_file(path, part)
-
-    def judge(self, record: CalibrationRecord, part: str) -> CalibrationRecord:
-        """The record judged against the limits of ``part`` (a runner's ``Judge``)."""
-        return self.part(part).judge(record)
 
 
 def load_profile(name_or_path: str | Path, search: SearchPath | None = None) -> Profile:

@@ -157,9 +157,12 @@ class SolverConfig(_Strict):
     """Solver options.
 
     ``bias_drift`` adds a linear bias drift per triad; off gives the paper's model.
+    ``mode`` is "windows" (window means, the paper's method) or "samples" (every
+    sample of the rate windows as well; ``calibration/samples_solver.py``).
     """
 
     bias_drift: bool = True
+    mode: Literal["windows", "samples"] = "windows"
 
 
 class FoldersConfig(_Strict):
@@ -199,6 +202,12 @@ class StationConfig(_Strict):
         if duplicates:
             raise ValueError(f"slot ids must be unique, repeated: {duplicates}")
         return self
+
+    def with_solver_mode(self, mode: Literal["windows", "samples"] | None) -> StationConfig:
+        """This station with its solver mode replaced by ``mode`` (None: as it is)."""
+        if mode is None:
+            return self
+        return self.model_copy(update={"solver": self.solver.model_copy(update={"mode": mode})})
 
     def slot_by_id(self, slot_id: int) -> SlotConfig:
         for slot in self.slot:

@@ -36,11 +36,14 @@ DEMO_FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
 STARTUP_TIMEOUT_S = 30.0
 
 
+DEMO_PART = "SIM-IMU"
+
+
 def demo_requests(slots: int = 2) -> list[SlotRequest]:
     """Fresh serials (8 upper-case hex digits) in a lot of the demo's own."""
     lot = "DEMO-" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     return [
-        SlotRequest(slot, f"{secrets.randbits(32):08X}", lot, "SIM-IMU")
+        SlotRequest(slot, f"{secrets.randbits(32):08X}", lot, DEMO_PART)
         for slot in range(1, slots + 1)
     ]
 
@@ -133,9 +136,11 @@ async def run_demo(
             imus = [f"{slot}={target}" for slot, target in where["imu"].items()]
             station = apply_overrides(station, where["turntable"], imus)
             search = SearchPath.of(station)
-            plan = accept_plan([search.profile(name) for name in profiles], station)
+            plan = accept_plan(
+                [search.profile(name) for name in profiles], station, search.part(DEMO_PART)
+            )
             context = RunContext(
-                station, build_drivers(station, serials), store, raw_dir, search.judge
+                station, build_drivers(station, serials), store, raw_dir, search.part
             )
             started = time.monotonic()
             result = await execute_run(context, requests, plan, RunHooks(progress=on_progress))

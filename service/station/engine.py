@@ -82,7 +82,7 @@ class RunEngine:
         self.store = store
         self.drivers = drivers
         self.search = search or SearchPath.of(station)
-        self.context = RunContext(station, drivers, store, raw_dir, self.search.judge)
+        self.context = RunContext(station, drivers, store, raw_dir, self.search.part)
         self.events = EventHub()
         self.registry = CollectorRegistry()
         self._metrics = EngineMetrics(self.registry)
@@ -159,10 +159,10 @@ class RunEngine:
                     return self.describe_run(found[1]), False
             self._refuse_if_busy()
             profiles = load_profiles(self.search, request.profiles)
-            check_part(request.part, self.search)
+            limits = check_part(request.part, self.search)
             check_slots(self.station, request.slots)
             try:
-                plan = accept_plan(profiles, self.station)
+                plan = accept_plan(profiles, self.station.with_solver_mode(request.mode), limits)
             except PlanRefused as error:
                 raise StartRefused("profiles", list(request.profiles), str(error)) from None
             run_id = queue_run(

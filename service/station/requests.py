@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from turncal.service.plans.parts import PartError
+from turncal.service.plans.parts import PartError, PartLimits
 from turncal.service.plans.profiles import Profile, ProfileError
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import StationConfig
@@ -67,10 +67,10 @@ def load_profiles(search: SearchPath, names: Sequence[str]) -> list[Profile]:
     return profiles
 
 
-def check_part(part: str, search: SearchPath) -> None:
-    """The part number must have a valid limits file on the search path."""
+def check_part(part: str, search: SearchPath) -> PartLimits:
+    """The part number's limits file, which must be valid and on the search path."""
     try:
-        search.part(part)
+        return search.part(part)
     except PartError as error:
         raise StartRefused("part", part, str(error)) from None
 

@@ -17,12 +17,18 @@ from pathlib import Path
 
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
-from turncal.service.calibration.calibrate import calibration_record
+from turncal.service.calibration.calibrate import SolverMode, calibration_record
 from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.plans.design import CheckedPlan
-from turncal.service.plans.station_file import StationConfig, parse_station, slot_kinematics
+from turncal.service.plans.parts import PartLimits
+from turncal.service.plans.station_file import (
+    SolverConfig,
+    StationConfig,
+    parse_station,
+    slot_kinematics,
+)
 from turncal.service.station.connections import StationDrivers
-from turncal.service.station.raw_file import write_raw
+from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.recorder import RunRecorder
 from turncal.service.station.sequencer import (
     RunAborted,
@@ -33,27 +39,27 @@ from turncal.service.station.sequencer import (
     Timeouts,
 )
 from turncal.service.store import Store
-from turncal.service.store.runs import ProfileRef, RunRecord, RunRequest, SlotRequest
+from turncal.service.store.runs import ProfileRef, RunRecord, RunRequest, RunSlot, SlotRequest
 
 
 class RunError(RuntimeError):
     """A run could not start or did not complete; the message says why."""
 
 
-Judge = Callable[[CalibrationRecord, str], CalibrationRecord]
-"""Applies a part's pass/fail limits to a new calibration: (record, part) -> judged record."""
+PartLookup = Callable[[str], PartLimits]
+"""The limits file of a part number: its pass/fail limits and the noise its datasheet states."""
 
 
 @dataclass(frozen=True)
 class RunContext:
     """Where runs happen: the station file, its drivers, the store, the raw-file folder,
-    and the judge that puts each part's verdict on a calibration (None: no verdicts)."""
+    and where part numbers' limits files are found (None: no verdicts, no stated noise)."""
 
     station: StationConfig
     drivers: StationDrivers
     store: Store
     raw_dir: Path | None = None
-    judge: Judge | None = None
+    parts: PartLookup | None = None
 
 
 @dataclass
@@ -79,6 +85,8 @@ def queue_run(
 ) -> int:
     """Register the units and queue the run; its id. Every slot must be one of the station's."""
     station, store = context.station, context.store
+    if request is not None:
+        station = station.with_solver_mode(request.mode)
     for slot_request in requests:
         station.slot_by_id(slot_request.slot)
     for slot_request in requests:
@@ -158,6 +166,9 @@ async def carry_out_run(
     ]
     result = RunResult(run_id=run_id, lots={r.slot: r.lot for r in requests})
     sequencer: Sequencer | None = None
+    raw = None
+    if station.store.keep_raw and context.raw_dir is not None:
+        raw = RawWriter(context.raw_dir / f"run-{run_id}.raw")  # a resumed run appends
     try:
         setups = await _ready_slots(context, requests, recorder, hooks)
         if not setups:
@@ -172,7 +183,7 @@ async def carry_out_run(
                 command_s=station.turntable.timeout_s,
                 safe_stop_retry_s=station.turntable.safe_stop_retry_s,
             ),
-            keep_raw=station.store.keep_raw,
+            raw=raw,
             hooks=hooks,
             control=control,
         )
@@ -197,14 +208,9 @@ async def carry_out_run(
         _end_slots(recorder, sequencer, f"run failed: {reason}")
         recorder.state("failed", reason)
         raise RunError(f"run {run_id} failed: {reason}") from error
-    if station.store.keep_raw and context.raw_dir is not None:
-        name = (
-            f"run-{run_id}.npz"
-            if skip_steps == 0
-            else f"run-{run_id}-from-step-{skip_steps + 1}.npz"
-        )
-        raw_path = context.raw_dir / name
-        store.set_run_raw(run_id, str(raw_path), write_raw(raw_path, sequencer.streams))
+    finally:
+        if raw is not None:  # whatever happened, what arrived is kept and recorded
+            store.set_run_raw(run_id, str(raw.path), raw.close())
     result.calibrations = _solve_slots(context, run_id, [s.slot for s in setups], recorder)
     run = store.run(run_id)
     result.failed_slots = {s.slot: s.reason or "failed" for s in run.slots if s.status == "failed"}
@@ -288,22 +294,33 @@ def _solve_slots(
     """Solve each slot, judge it against its part's limits, store it; a failing slot fails alone."""
     store = context.store
     run = store.run(run_id)
-    bias_drift = recorded_station(run).solver.bias_drift
+    solver = recorded_station(run).solver
     calibrations = {}
     for slot in run.slots:
         if slot.slot not in slots:
             continue
         try:
-            windows = store.windows(run_id, slot=slot.slot)
-            record = calibration_record(slot.serial, run_id, run.profile_hash, windows, bias_drift)
-            if context.judge is not None:
-                record = context.judge(record, slot.part)
+            record = _solve_slot(store, run, slot, solver, context.parts)
             calibrations[slot.slot] = store.add_calibration(record)
         except Exception as error:
             recorder.slot(slot.slot, "failed", f"solve failed: {type(error).__name__}: {error}")
             continue
         recorder.slot(slot.slot, "completed")
     return calibrations
+
+
+def _solve_slot(
+    store: Store, run: RunRecord, slot: RunSlot, solver: SolverConfig, parts: PartLookup | None
+) -> CalibrationRecord:
+    """One slot's calibration, with its part's stated noise and verdict (when it has a part
+    and part limits are looked up)."""
+    limits = None if parts is None or not slot.part else parts(slot.part)
+    windows = store.windows(run.id, slot=slot.slot)
+    noise = None if limits is None else limits.noise
+    record = calibration_record(
+        slot.serial, run.id, run.profile_hash, windows, solver.bias_drift, noise, solver.mode
+    )
+    return record if limits is None else limits.judge(record)
 
 
 async def close_links(links: Iterable[Imu | Turntable], timeout_s: float) -> None:
@@ -313,18 +330,23 @@ async def close_links(links: Iterable[Imu | Turntable], timeout_s: float) -> Non
             await asyncio.wait_for(link.close(), timeout_s)
 
 
-def solve_run(store: Store, run_id: int) -> dict[int, CalibrationRecord]:
+def solve_run(
+    store: Store, run_id: int, parts: PartLookup | None = None, mode: SolverMode | None = None
+) -> dict[int, CalibrationRecord]:
     """Solve every slot of a stored run; each call writes a new version per unit.
 
-    The solver options are the ones the run was recorded with.
+    The solver options are the ones the run was recorded with, but for ``mode``
+    when given; ``parts`` gives each slot's part limits (its stated noise and its
+    verdict), None neither.
     """
     run = store.run(run_id)
-    bias_drift = recorded_station(run).solver.bias_drift
+    solver = recorded_station(run).solver
+    if mode is not None:
+        solver = solver.model_copy(update={"mode": mode})
     calibrations = {}
     for slot in run.slots:
-        windows = store.windows(run_id, slot=slot.slot)
-        if not windows:
+        if store.window_counts(run_id)[0].get(slot.slot, 0) == 0:
             continue
-        record = calibration_record(slot.serial, run_id, run.profile_hash, windows, bias_drift)
+        record = _solve_slot(store, run, slot, solver, parts)
         calibrations[slot.slot] = store.add_calibration(record)
     return calibrations

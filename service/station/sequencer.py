@@ -36,6 +36,7 @@ from turncal.service.calibration.windows import (
 )
 from turncal.service.plans.design import CheckedPlan
 from turncal.service.plans.profiles import StaticStep, Step
+from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.streams import SlotStream
 from turncal.service.store import Store
 
@@ -128,7 +129,7 @@ class Sequencer:
         run_id: int,
         poll_interval_s: float = 0.01,
         timeouts: Timeouts | None = None,
-        keep_raw: bool = True,
+        raw: RawWriter | None = None,
         hooks: RunHooks | None = None,
         control: RunControl | None = None,
     ) -> None:
@@ -139,7 +140,8 @@ class Sequencer:
         self.poll_interval_s = poll_interval_s
         self.timeouts = timeouts or Timeouts()
         self.hooks = hooks or RunHooks()
-        self.streams = {setup.slot: SlotStream(keep_all=keep_raw) for setup in self.slots}
+        self.raw = raw
+        self.streams = {setup.slot: SlotStream() for setup in self.slots}
         self.stats = RunStats()
         self.control = control or RunControl()
         self._reader_error: BaseException | None = None
@@ -166,6 +168,8 @@ class Sequencer:
             while True:
                 block = await setup.imu.read_block(self.timeouts.imu_block_s)
                 stream.add(block)
+                if self.raw is not None:
+                    self.raw.append(setup.slot, block)
                 self.stats.samples += len(block)
         except asyncio.CancelledError:
             raise
@@ -292,6 +296,8 @@ class Sequencer:
                     raise WindowQualityError(f"step {progress.step}, second try: {error}") from None
                 self.stats.retried_windows += 1
         committed = list(records.values())
+        if self.raw is not None:  # the samples on disk before the windows made of them
+            self.raw.sync()
         window_ids = self.store.add_windows(committed)
         if self.hooks.windows is not None:
             self.hooks.windows(

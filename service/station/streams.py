@@ -30,15 +30,16 @@ class WindowSlice:
 
 
 class SlotStream:
-    """All blocks received from one IMU, searchable by sample time.
+    """The recent blocks received from one IMU, searchable by sample time.
 
-    With ``keep_all`` False, blocks older than the last window are dropped.
+    Blocks older than the last window (less the clock context) are dropped: the
+    raw sample file (``raw_file.py``) keeps every block, this only what windows
+    and clock maps still need.
     """
 
-    def __init__(self, keep_all: bool = True) -> None:
+    def __init__(self) -> None:
         self._blocks: list[SampleBlock] = []
         self._first_times: list[float] = []
-        self._keep_all = keep_all
 
     def add(self, block: SampleBlock) -> None:
         if len(block) == 0:
@@ -110,24 +111,8 @@ class SlotStream:
 
     def release_before(self, sample_time_s: float) -> None:
         """Drop blocks wholly before ``sample_time_s`` less ``CLOCK_CONTEXT_S`` (a later
-        clock map still needs those) unless every block is kept."""
-        if self._keep_all:
-            return
+        clock map still needs those)."""
         cut = sample_time_s - CLOCK_CONTEXT_S
         keep = max(bisect.bisect_right(self._first_times, cut) - 2, 0)
         del self._blocks[:keep]
         del self._first_times[:keep]
-
-    def concatenated(self) -> dict[str, NDArray[np.float64] | NDArray[np.int64]]:
-        """Every kept sample, for the raw-data file."""
-        blocks = [b for b in self._blocks if len(b)]
-        if not blocks:
-            return {}
-        return {
-            "counter": np.concatenate([b.counter for b in blocks]),
-            "sample_time_s": np.concatenate([b.sample_time_s for b in blocks]),
-            "host_time_s": np.concatenate([b.host_time_s for b in blocks]),
-            "specific_force": np.concatenate([b.specific_force for b in blocks]),
-            "angular_rate": np.concatenate([b.angular_rate for b in blocks]),
-            "temperature_c": np.concatenate([b.temperature_c for b in blocks]),
-        }

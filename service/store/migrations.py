@@ -265,10 +265,22 @@ def _v3_station_service(conn: Connection) -> None:
                 )
 
 
+def _v4_samples_mode(conn: Connection) -> None:
+    """Rate windows keep their centred per-sample moments; calibrations their solver mode.
+
+    Both nullable: windows stored before have only their means (the samples mode
+    uses those as they are), and calibrations before were all of the windows mode.
+    """
+    string, json = (kind().compile(dialect=conn.dialect) for kind in (String, JSON))
+    conn.exec_driver_sql(f"ALTER TABLE windows ADD COLUMN rate_moments {json}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN solver_mode {string}")
+
+
 MIGRATIONS: Final[tuple[Migration, ...]] = (
     _v1_initial,
     _v2_window_time_and_bias_drift,
     _v3_station_service,
+    _v4_samples_mode,
 )
 SCHEMA_VERSION: Final = len(MIGRATIONS)
 

@@ -7,14 +7,18 @@ import operator
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 from sqlalchemy import JSON, Float, Integer, insert, select, update
 from sqlalchemy.engine import Connection, RowMapping
 
+from turncal.service.calibration.moments import RateMoments
 from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
 from turncal.service.store.base import StoreError
 from turncal.service.store.schema import active_calibrations, units, windows
 
-WINDOW_VECTORS = tuple(c.name for c in windows.columns if isinstance(c.type, JSON))
+WINDOW_VECTORS = tuple(
+    c.name for c in windows.columns if isinstance(c.type, JSON) and c.name != "rate_moments"
+)
 
 
 def finite(name: str, value: float) -> float:
@@ -35,7 +39,9 @@ def window_row(record: WindowRecord) -> dict[str, Any]:
         if column.primary_key:
             continue
         name, value = column.name, getattr(record, column.name)
-        if name in WINDOW_VECTORS:
+        if name == "rate_moments":
+            row[name] = None if value is None else _finite_moments(value)
+        elif name in WINDOW_VECTORS:
             if len(value) != 3:
                 raise ValueError(f"{name} has {len(value)} components, not 3")
             row[name] = [finite(name, component) for component in value]
@@ -52,7 +58,17 @@ def window_from_row(row: RowMapping) -> WindowRecord:
     values: dict[str, Any] = dict(row)
     for name in WINDOW_VECTORS:
         values[name] = tuple(values[name])
+    if values["rate_moments"] is not None:
+        values["rate_moments"] = RateMoments.from_json(values["rate_moments"])
     return WindowRecord(**values)
+
+
+def _finite_moments(moments: RateMoments) -> dict[str, Any]:
+    values = moments.to_json()
+    for name, value in values.items():
+        if name != "prior_sigma" and not np.all(np.isfinite(value)):
+            raise ValueError(f"rate_moments.{name} is not finite")
+    return values
 
 
 def calibration_row(record: CalibrationRecord) -> dict[str, Any]:
@@ -82,6 +98,7 @@ def calibration_row(record: CalibrationRecord) -> dict[str, Any]:
         "limits_version": record.limits_version,
         "passed": None if record.passed is None else int(record.passed),
         "failures": list(record.failures),
+        "solver_mode": record.solver_mode,
     }
 
 
@@ -106,6 +123,7 @@ def calibration_from_row(row: Mapping[Any, Any]) -> CalibrationRecord:
         limits_version=row["limits_version"],
         passed=None if row["passed"] is None else bool(row["passed"]),
         failures=list(row["failures"] or []),
+        solver_mode=row["solver_mode"] or "windows",
     )
 
 

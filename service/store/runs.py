@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 from sqlalchemy import func, insert, select, update
 from sqlalchemy.engine import Connection, RowMapping
@@ -39,23 +39,37 @@ class SlotRequest:
     part: str = ""
 
 
+SolverModeName = Literal["windows", "samples"]
+
+
+def _solver_mode(value: object) -> SolverModeName:
+    if value not in ("windows", "samples"):
+        raise StoreError(f"stored run request has an unknown solver mode {value!r}")
+    return value
+
+
 @dataclass(frozen=True)
 class RunRequest:
-    """What a run was asked for: units in slots, the profiles by name, lot and part number."""
+    """What a run was asked for: units in slots, the profiles by name, lot and part number,
+    and the solver mode when it is not the station file's."""
 
     slots: tuple[SlotRequest, ...]
     profiles: tuple[str, ...]
     lot: str
     part: str
+    mode: SolverModeName | None = None
 
     def as_json(self) -> dict[str, Any]:
         """The request as stored (and hashed for Idempotency-Key checks)."""
-        return {
+        stored: dict[str, Any] = {
             "slots": [{"slot": s.slot, "serial": s.serial} for s in self.slots],
             "profiles": list(self.profiles),
             "lot": self.lot,
             "part": self.part,
         }
+        if self.mode is not None:
+            stored["mode"] = self.mode
+        return stored
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunRequest:
@@ -63,7 +77,9 @@ class RunRequest:
         slots = tuple(
             SlotRequest(int(s["slot"]), str(s["serial"]), lot, part) for s in data["slots"]
         )
-        return cls(slots, tuple(str(name) for name in data["profiles"]), lot, part)
+        mode = data.get("mode")
+        profiles = tuple(str(name) for name in data["profiles"])
+        return cls(slots, profiles, lot, part, None if mode is None else _solver_mode(mode))
 
 
 @dataclass(frozen=True)

@@ -111,6 +111,7 @@ windows = Table(
     Column("rejected_frames", Integer, nullable=False),
     Column("lost_samples", Integer, nullable=False),
     Column("sample_time_s", Double),
+    Column("rate_moments", JSON),
     ForeignKeyConstraint(["run_id", "slot"], ["run_slots.run_id", "run_slots.slot"]),
     UniqueConstraint("run_id", "slot", "sequence"),
     sqlite_autoincrement=True,
@@ -135,6 +136,7 @@ calibrations = Table(
     Column("limits_version", Integer),
     Column("passed", Integer),
     Column("failures", JSON),
+    Column("solver_mode", String),
     UniqueConstraint("serial", "version"),
     sqlite_autoincrement=True,
 )

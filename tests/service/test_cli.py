@@ -19,6 +19,7 @@ from tests.support.store import PROFILES, calibration
 from turncal.service.cli import app
 from turncal.service.cli.output import result_json, run_exit_code
 from turncal.service.plans.search_path import shipped_folder
+from turncal.service.station.raw_file import read_raw
 from turncal.service.station.runner import RunResult
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
@@ -128,6 +129,26 @@ def test_profile_check_prints_rank_condition_and_time() -> None:
     assert result.exit_code == 0, result.output
     assert "accel: 72 windows, rank 4, condition 3.61" in result.stdout
     assert "total run time" in result.stdout
+
+
+def test_profile_check_shows_both_modes_and_judges_a_target() -> None:
+    """The paper's own plans reach the paper's target in either mode; the quick plan's gyro
+    K sigmas miss it in the windows mode (exit 1 when that is the mode asked for)."""
+    paper = runner.invoke(
+        app, ["profile", "check", "paper-accel-72", "paper-gyro-21", "--target", "paper"]
+    )
+    assert paper.exit_code == 0, paper.output
+    assert "windows mode reaches it: K sigma up to 1.00x" in paper.stdout
+    assert "samples mode reaches it" in paper.stdout
+    rows = [line for line in paper.stdout.splitlines() if "│ x " in line and "samples" in line]
+    assert len(rows) == 1  # a samples row for the gyro; the accel's is the same in both modes
+    quick = ["profile", "check", "accel-24", "gyro-quick", "--target", "paper"]
+    windows = runner.invoke(app, [*quick, "--mode", "windows"])
+    assert windows.exit_code == 1
+    assert "windows mode misses it" in windows.stdout
+    assert "gyro.K." in windows.stdout.split("windows mode misses it")[1].splitlines()[0]
+    bad = runner.invoke(app, [*quick, "--mode", "fast"])
+    assert bad.exit_code == 2
 
 
 def test_profile_check_rejects_a_rank_deficient_plan(tmp_path: Path) -> None:
@@ -403,6 +424,7 @@ def test_profile_and_parts_lists_say_where_each_name_comes_from(
     assert rows == [
         ["SIM-IMU", "station", "file", str(own / "parts" / "SIM-IMU.yaml")],
         ["shadows", str(shipped_parts / "SIM-IMU.yaml"), "(shipped)"],
+        ["SIM-IMU-MEMS", "shipped", str(shipped_parts / "SIM-IMU-MEMS.yaml")],
         ["TIGHT-1", "TURNCAL_PARTS", str(variable / "TIGHT-1.yaml")],
     ]
 
@@ -487,10 +509,13 @@ def test_raw_samples_are_kept_with_their_hash(tmp_path: Path) -> None:
     assert runner.invoke(app, arguments).exit_code == 0
     with Store.open(db) as store:
         (run,) = store.runs()
+        windows = store.windows(run.id)
     raw = Path(run.raw_path)
     assert raw.parent == tmp_path / "raw"
     assert hashlib.sha256(raw.read_bytes()).hexdigest() == run.raw_sha256
-    with np.load(raw) as arrays:
-        counter = arrays["slot1/counter"]
-        assert arrays["slot1/angular_rate"].shape == (len(counter), 3)
-        assert np.all(np.diff(counter) == 1)
+    contents = read_raw(raw)
+    assert not contents.torn
+    counter = contents.slots[1]["counter"]
+    assert contents.slots[1]["angular_rate"].shape == (len(counter), 3)
+    assert np.all(np.diff(counter) >= 1)  # as received: a simulator that fell behind skips
+    assert len(counter) > sum(window.sample_count for window in windows)

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from turncal.service.station.runner import solve_run
 from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
 
@@ -72,6 +73,21 @@ def normalised_errors(tmp_path: Path, result: Path, truth: dict[str, Any]) -> di
         f"{unit['slot']}:{name}": (value["estimate"] - truths[unit["slot"]][name]) / value["sigma"]
         for unit in payload["units"]
         for name, value in unit["params"].items()
+    }
+
+
+def samples_mode_errors(tmp_path: Path, result: Path, truth: dict[str, Any]) -> dict[str, float]:
+    """The run solved again from its stored windows in the samples mode, as normalised
+    errors keyed "slot:name"."""
+    run_id = json.loads(result.read_text())["run_id"]
+    store = Store.open(tmp_path / "db.sqlite")
+    truths = file_truths(truth, store, run_id)
+    records = solve_run(store, run_id, mode="samples")
+    store.close()
+    return {
+        f"{slot}:{name}": (value.estimate - truths[slot][name]) / value.sigma
+        for slot, record in records.items()
+        for name, value in record.params.items()
     }
 
 

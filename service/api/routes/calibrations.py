@@ -57,6 +57,7 @@ def calibration_view(store: Store, record: CalibrationRecord) -> dict[str, Any]:
         "run_id": record.run_id,
         "created_at": record.created_at,
         "solver_version": record.solver_version,
+        "solver_mode": record.solver_mode,
         "profile_hash": record.profile_hash,
         "active": store.active_version(record.serial) == record.version,
         "approval": approval(reviews, record.version),

@@ -69,6 +69,7 @@ async def start_run(
         profiles=tuple(body.profiles),
         lot=body.lot,
         part=body.part,
+        mode=body.mode,
     )
     view, created = await engine.start_run(start, principal.name, idempotency_key)
     note_audit(request, run_id=view.id)

@@ -10,9 +10,9 @@ import time
 import numpy as np
 
 from turncal.drivers.imu import SampleBlock
-from turncal.drivers.sim.bench import SimBench
+from turncal.drivers.sim.bench import MAX_LATE_S, SimBench
 from turncal.drivers.sim.imu_model import ImuTruth, Site
-from turncal.drivers.sim.streaming import MAX_LATE_S, stream_blocks
+from turncal.drivers.sim.streaming import stream_blocks
 
 SPEED = 200.0
 RATE_HZ = 100.0

@@ -87,7 +87,8 @@ def test_a_completed_run_as_the_station_sees_it(
         assert slot["calibration"]["passed"] is True and slot["calibration"]["failures"] == []
     stored = live.store.windows(run_id)
     assert [w["id"] for w in windows] == [w.id for w in stored]
-    assert set(windows[0]) == {field.name for field in dataclasses.fields(WindowRecord)}
+    served = {field.name for field in dataclasses.fields(WindowRecord)} - {"rate_moments"}
+    assert set(windows[0]) == served
 
 
 def test_the_calibration_exports_as_json_csv_and_c(

@@ -344,3 +344,32 @@ def test_unreadable_yaml_is_refused(tmp_path: Path, text: str, expected: str) ->
         load_part("TEST-1", tmp_path)
     assert str(error.value).startswith(f"{tmp_path / 'TEST-1.yaml'}: ")
     assert expected in str(error.value)
+
+
+def test_the_stated_noise_is_read_in_si_units() -> None:
+    noise = load_part("SIM-IMU-MEMS").noise
+    accel, gyro = noise["accel"], noise["gyro"]
+    assert accel.white_density == pytest.approx(100e-6 * 9.80665)
+    assert [(term.sigma / MG * 1e3, term.tau_s) for term in accel.instability] == [
+        pytest.approx((50.0, 100.0)),
+        pytest.approx((30.0, 300.0)),
+    ]
+    assert gyro.instability[0].sigma == pytest.approx(5.0 * DEG_PER_HOUR)
+    assert load_part("SIM-IMU").noise["accel"].instability == ()
+
+
+@pytest.mark.parametrize(
+    ("noise", "expected"),
+    [
+        ({"accel": {"bias_instability": [[50]]}}, "noise.accel.bias_instability.0"),
+        ({"accel": {"bias_instability": [[50, -1]]}}, "greater than 0"),
+        ({"magnetometer": {"white": 1.0}}, "noise.magnetometer"),
+        ({"gyro": {"white": 1.0, "flicker": 2.0}}, "noise.gyro.flicker"),
+    ],
+)
+def test_a_bad_noise_section_is_refused_naming_the_field(
+    tmp_path: Path, noise: dict[str, Any], expected: str
+) -> None:
+    write_part(tmp_path, {**LIMITS, "noise": noise})
+    with pytest.raises(PartError, match=expected.replace(".", r"\.")):
+        load_part("TEST-1", tmp_path)

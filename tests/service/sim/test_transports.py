@@ -14,7 +14,13 @@ from typing import Any
 
 import pytest
 
-from tests.support.wire import Simulator, calibrate, normalised_errors, worst
+from tests.support.wire import (
+    Simulator,
+    calibrate,
+    normalised_errors,
+    samples_mode_errors,
+    worst,
+)
 
 pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
@@ -66,12 +72,16 @@ def test_every_transport_recovers_the_truth(
     turntable = where["turntables"][transport]
     assert where["imu"]["2"].startswith("can-dbc+socketcand://127.0.0.1:")
     result = calibrate(tmp_path, turntable, where["imu"], SERIALS, PLAN)
-    errors = normalised_errors(tmp_path, result, simulator.stop())
-    assert len(errors) == 48
-    xsens = {name: value for name, value in errors.items() if name.startswith("1:")}
-    can_imu = {name: value for name, value in errors.items() if name.startswith("2:")}
-    assert abs(worst(xsens)[1]) < 4.0, (transport, worst(xsens))
-    assert abs(worst(can_imu)[1]) < 4.0, (transport, worst(can_imu))
+    truth = simulator.stop()
+    for mode, errors in (
+        ("windows", normalised_errors(tmp_path, result, truth)),
+        ("samples", samples_mode_errors(tmp_path, result, truth)),
+    ):
+        assert len(errors) == 48
+        xsens = {name: value for name, value in errors.items() if name.startswith("1:")}
+        can_imu = {name: value for name, value in errors.items() if name.startswith("2:")}
+        assert abs(worst(xsens)[1]) < 4.0, (transport, mode, worst(xsens))
+        assert abs(worst(can_imu)[1]) < 4.0, (transport, mode, worst(can_imu))
     payload = json.loads(result.read_text())
     results[transport] = {
         f"{unit['slot']}:{name}": value

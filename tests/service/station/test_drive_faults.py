@@ -64,7 +64,7 @@ def faulting_run(store: Store, driver: str, url_of: str, inject: Inject) -> RunR
             return await execute_run(
                 RunContext(config, drivers, store),
                 [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()],
-                accept_plan([load_profile("accel-24")], config),
+                accept_plan([load_profile("accel-24"), load_profile("gyro-quick")], config),
                 RunHooks(progress=react),
             )
         except RunError as error:

@@ -5,11 +5,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tests.support.calibration import calibrate, normalised_errors
+from tests.support.calibration import calibrate, normalised_errors, resolved
 from tests.support.stations import sim_station
 from turncal.service.calibration.calibrate import solve_windows
-from turncal.service.plans.design import PlanRefused
-from turncal.service.station.runner import RunError, solve_run
+from turncal.service.calibration.units import report_scale
+from turncal.service.plans.design import PlanRefused, check_plan
+from turncal.service.plans.search_path import load_profile
+from turncal.service.station.runner import RunError, RunResult, solve_run
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
 
@@ -28,18 +30,81 @@ def test_two_slots_recover_truth_within_4_sigma(store: Store) -> None:
     assert store.run(result.run_id).status == "completed"
 
 
+def assert_honest(errors: dict[str, list[np.ndarray]]) -> None:
+    """Per mode: normalised errors with spread 0.7..1.4 and none beyond 5."""
+    for mode, per_run in errors.items():
+        values = np.concatenate(per_run)
+        summary = f"{mode} mode: std {values.std():.2f}, worst {np.max(np.abs(values)):.2f}"
+        assert 0.7 < values.std() < 1.4, summary
+        assert np.max(np.abs(values)) < 5.0, summary
+
+
+def gyro_K_sigma(result: RunResult) -> np.ndarray:
+    """Every unit's gyro K sigmas (rad/s per rad/s)."""
+    return np.array(
+        [
+            value.sigma
+            for record in result.calibrations.values()
+            for name, value in record.params.items()
+            if name.startswith("gyro.K.")
+        ]
+    )
+
+
 def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
-    """20 units, different truths: normalised errors have spread 0.7..1.4 and none beyond 5."""
-    errors = []
+    """20 units, different truths, solved in both modes from the same windows: honest in
+    each, and the samples mode's gyro K sigmas are several times smaller."""
+    errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
     for run in range(10):
         serials = [f"{0xA0000000 + 16 * run + slot:08X}" for slot in range(2)]
         result, truths = calibrate(sim_station(2, seed=run + 1), store, serials, QUICK)
-        errors.append(normalised_errors(result, truths))
-    values = np.concatenate(errors)
-    assert len(values) == 20 * 24
-    summary = f"std {values.std():.2f}, worst {np.max(np.abs(values)):.2f}"
-    assert 0.7 < values.std() < 1.4, summary
-    assert np.max(np.abs(values)) < 5.0, summary
+        samples = resolved(store, result, "samples")
+        errors["windows"].append(normalised_errors(result, truths))
+        errors["samples"].append(normalised_errors(samples, truths))
+        assert {r.solver_mode for r in samples.calibrations.values()} == {"samples"}
+        assert np.all(gyro_K_sigma(samples) < gyro_K_sigma(result) / 2.0)
+    assert len(np.concatenate(errors["samples"])) == 20 * 24
+    assert_honest(errors)
+
+
+def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store) -> None:
+    """A wandering bias ([sim] noise = "mems"), stated by the part: spread 0.7..1.4, none
+    beyond 5 in either mode (tests/service/calibration/test_gls.py shows independent windows
+    are not)."""
+    errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
+    for run in range(10):
+        station = sim_station(2, seed=run + 31)
+        station = station.model_copy(
+            update={"sim": station.sim.model_copy(update={"noise": "mems"})}
+        )
+        serials = [f"{0xC0000000 + 16 * run + slot:08X}" for slot in range(2)]
+        result, truths = calibrate(station, store, serials, QUICK, part="SIM-IMU-MEMS")
+        samples = resolved(store, result, "samples", part="SIM-IMU-MEMS")
+        errors["windows"].append(normalised_errors(result, truths))
+        errors["samples"].append(normalised_errors(samples, truths))
+    assert_honest(errors)
+
+
+def test_the_rapid_plan_is_honest_and_keeps_its_predicted_sigmas(store: Store) -> None:
+    """The 14-minute plan, two units at 100x: within 4 sigma in both modes, and the median
+    ratio of measured to predicted K diagonal sigmas within 20 % for each triad."""
+    station = sim_station(2, speed=100.0, seed=41)
+    result, truths = calibrate(station, store, ["0E000001", "0E000002"], ("rapid",))
+    predicted = check_plan([load_profile("rapid")], station).triads
+    for solved in (result, resolved(store, result, "samples")):
+        mode = next(iter(solved.calibrations.values())).solver_mode
+        errors = normalised_errors(solved, truths)
+        assert np.max(np.abs(errors)) < 4.0, (mode, np.round(errors, 1))
+        for triad in ("accel", "gyro"):
+            design = predicted[triad]
+            assert design is not None
+            expected = design.samples_sigma if mode == "samples" else design.sigma
+            ratios = [
+                record.params[name].sigma * report_scale(name)[0] / expected[name]
+                for record in solved.calibrations.values()
+                for name in (f"{triad}.K.{axis}{axis}" for axis in "xyz")
+            ]
+            assert 0.8 < float(np.median(ratios)) < 1.2, (mode, triad, np.round(ratios, 2))
 
 
 def test_nominal_rate_shortcut_is_wrong(store: Store) -> None:

@@ -1,0 +1,264 @@
+"""What a rate window's samples say beyond its mean: centred moments for the samples mode.
+
+Every gyro sample ``i`` of a rate window obeys (IMU axes, rad/s)
+
+    y_i = K r_i + b + u + N_i nu + e_i
+
+with ``r_i`` the kinematic reference at the sample's aligned time, ``u`` the
+window's share of the slowly wandering bias (common to its samples), and ``nu``
+the window's nuisance parameters: the time base's correction (offset s, clock
+scale, phase of each table axis in degrees; its columns are ``d r_i / d theta``,
+K taken as identity there) and a linear bias trend per output axis (rad/s per s
+of ``t_i - t_mean``: a wander slower than the window). Centred on the window's
+means, ``b`` and ``u`` drop out:
+
+    y~_i = K r~_i + N~_i nu + e~_i
+
+The moments of that centred part are everything the samples add to the
+window's mean, which the windows mode already has. They are kept per output
+axis and unweighted; ``white_variance`` is the centred residual's variance per
+axis and ``long_run_factor`` (>= 1) how much more the residual's one-second
+block sums vary than white noise would make them (filtered outputs,
+quantisation, a wander faster than the trend): the samples mode weighs each
+axis by ``1 / (white_variance * long_run_factor)``. Pure numpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+TIME_BASE_PARAMETERS = (
+    "offset_s",
+    "scale",
+    "phase_outer_deg",
+    "phase_middle_deg",
+    "phase_inner_deg",
+)
+NUISANCE_COUNT = len(TIME_BASE_PARAMETERS) + 3
+"""Time base (5) and a bias trend per output axis (3)."""
+BLOCK_S = 1.0
+"""Length of the residual blocks whose sums tell the long-run variance (s)."""
+
+
+@dataclass(frozen=True)
+class RateMoments:
+    """Centred per-sample moments of one rate window (see the module docstring).
+
+    Shapes, with q = ``NUISANCE_COUNT`` and ``a`` the output axis: ``rr`` (3, 3)
+    = sum r~ r~^T; ``ry`` (a, 3) = sum y~_a r~; ``rn`` (a, 3, q) = sum r~ N~_a;
+    ``nn`` (a, q, q) = sum N~_a^T N~_a; ``ny`` (a, q) = sum N~_a y~_a; ``yy``
+    (a,) = sum y~_a^2. ``state`` (q,) is the nuisance's value at which the
+    references were evaluated; ``prior_sigma`` (q,) its prior 1-sigma about
+    zero (0: held at its value, inf: no prior); ``mean_sensitivity`` (a, q) the
+    window-mean reference's derivative with respect to it. ``time_base_sigma``
+    (5,) is the 1-sigma of the window's own time-base fit, ``rotation_rad_s`` the
+    fastest rate at which the reference turns in IMU axes (the middle and inner
+    axes' rates) and ``duration_s`` the window's length: what
+    ``phase_uncertainty_rad`` makes of them.
+    """
+
+    count: int
+    rr: FloatArray
+    ry: FloatArray
+    rn: FloatArray
+    nn: FloatArray
+    ny: FloatArray
+    yy: FloatArray
+    state: FloatArray
+    prior_sigma: FloatArray
+    mean_sensitivity: FloatArray
+    white_variance: FloatArray
+    long_run_factor: FloatArray
+    time_base_sigma: FloatArray
+    rotation_rad_s: float
+    duration_s: float
+
+    def phase_shift_rad(self, time_base: FloatArray) -> float:
+        """Angle (rad) by which a time-base change (offset s, scale, phases deg) turns the
+        reference in IMU axes, at most over the window."""
+        offset, scale = abs(float(time_base[0])), abs(float(time_base[1]))
+        phase = float(np.max(np.abs(time_base[3:5]))) * np.pi / 180.0
+        return (offset + scale * self.duration_s / 2.0) * self.rotation_rad_s + phase
+
+    def phase_uncertainty_rad(self) -> float:
+        """Three sigmas of the window's own time base, as a turn of its reference (rad): the
+        linear model of the time base holds while this is small."""
+        return 3.0 * self.phase_shift_rad(self.time_base_sigma)
+
+    def weights(self) -> FloatArray:
+        """Per output axis, the weight of one centred sample (1 / rad^2 s^-2)."""
+        result: FloatArray = 1.0 / (self.white_variance * self.long_run_factor)
+        return result
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain lists (infinite prior sigmas as None), for the store's JSON column."""
+        values: dict[str, Any] = {
+            "count": self.count,
+            "rotation_rad_s": self.rotation_rad_s,
+            "duration_s": self.duration_s,
+        }
+        for name in _ARRAYS:
+            values[name] = getattr(self, name).tolist()
+        values["prior_sigma"] = [None if np.isinf(s) else float(s) for s in self.prior_sigma]
+        return values
+
+    @classmethod
+    def from_json(cls, values: dict[str, Any]) -> RateMoments:
+        arrays = {name: np.asarray(values[name], dtype=float) for name in _ARRAYS}
+        prior = np.array([np.inf if s is None else s for s in values["prior_sigma"]], float)
+        return cls(
+            count=int(values["count"]),
+            prior_sigma=prior,
+            rotation_rad_s=float(values["rotation_rad_s"]),
+            duration_s=float(values["duration_s"]),
+            **arrays,
+        )
+
+
+_ARRAYS = (
+    "rr",
+    "ry",
+    "rn",
+    "nn",
+    "ny",
+    "yy",
+    "state",
+    "mean_sensitivity",
+    "white_variance",
+    "long_run_factor",
+    "time_base_sigma",
+)
+
+
+def _long_run_factor(residual: FloatArray, sample_time_s: FloatArray) -> FloatArray:
+    """Per axis: variance of the residual's block sums over that of white noise, at least 1."""
+    n = len(residual)
+    period = float(np.median(np.diff(sample_time_s))) if n > 1 else BLOCK_S
+    length = max(1, round(BLOCK_S / max(period, 1e-9)))
+    blocks = n // length
+    if blocks < 4 or length == 1:
+        return np.ones(3)
+    sums = residual[: blocks * length].reshape(blocks, length, 3).sum(axis=1)
+    variance = np.sum(residual**2, axis=0) / n
+    factor: FloatArray = np.mean(sums**2, axis=0) / (length * np.maximum(variance, 1e-300))
+    return np.maximum(factor, 1.0)
+
+
+def _nuisance_columns(time_base_columns: FloatArray, sample_time_s: FloatArray) -> FloatArray:
+    """(n, 3, q): the time base's columns, then a centred time per output axis (the trend)."""
+    n = len(sample_time_s)
+    nuisance = np.zeros((n, 3, NUISANCE_COUNT))
+    nuisance[:, :, :5] = time_base_columns
+    for axis in range(3):
+        nuisance[:, axis, 5 + axis] = sample_time_s - sample_time_s.mean()
+    return nuisance
+
+
+def _moments(
+    reference: FloatArray,
+    measured: FloatArray,
+    nuisance: FloatArray,
+    state: FloatArray,
+    prior: FloatArray,
+    white_variance: FloatArray,
+    long_run_factor: FloatArray,
+    time_base_sigma: FloatArray,
+    rotation_rad_s: float,
+    sample_time_s: FloatArray,
+) -> RateMoments:
+    r = reference - reference.mean(axis=0)
+    y = measured - measured.mean(axis=0)
+    centred = nuisance - nuisance.mean(axis=0)
+    return RateMoments(
+        count=len(reference),
+        rr=r.T @ r,
+        ry=y.T @ r,
+        rn=np.einsum("ij,iak->ajk", r, centred),
+        nn=np.einsum("iak,ial->akl", centred, centred),
+        ny=np.einsum("iak,ia->ak", centred, y),
+        yy=np.sum(y**2, axis=0),
+        state=np.concatenate([state, np.zeros(3)]),
+        prior_sigma=np.concatenate([prior, np.full(3, np.inf)]),
+        mean_sensitivity=nuisance.mean(axis=0),
+        white_variance=white_variance,
+        long_run_factor=long_run_factor,
+        time_base_sigma=time_base_sigma,
+        rotation_rad_s=rotation_rad_s,
+        duration_s=float(np.ptp(sample_time_s)),
+    )
+
+
+def rate_moments(
+    reference: FloatArray,
+    measured: FloatArray,
+    time_base_columns: FloatArray,
+    sample_time_s: FloatArray,
+    time_base_state: FloatArray,
+    time_base_prior_sigma: FloatArray,
+    time_base_sigma: FloatArray,
+    rotation_rad_s: float,
+) -> RateMoments:
+    """The centred moments of one rate window, with its noise measured from its residual.
+
+    ``reference`` and ``measured`` are (n, 3) rates in IMU axes (rad/s);
+    ``time_base_columns`` (n, 3, 5) the reference's derivative with respect to
+    the time base (offset s, scale, three phases deg) at ``time_base_state``
+    (5,), whose prior 1-sigmas are ``time_base_prior_sigma`` (5,) and whose
+    fitted 1-sigmas are ``time_base_sigma`` (5,).
+    """
+    n = len(reference)
+    nuisance = _nuisance_columns(time_base_columns, sample_time_s)
+    free = np.concatenate([time_base_prior_sigma, np.full(3, np.inf)]) > 0.0
+    r = reference - reference.mean(axis=0)
+    y = measured - measured.mean(axis=0)
+    centred = nuisance - nuisance.mean(axis=0)
+    residual = np.empty_like(y)
+    for axis in range(3):
+        basis = np.column_stack([r, centred[:, axis, free]])
+        coefficients = np.linalg.lstsq(basis, y[:, axis], rcond=None)[0]
+        residual[:, axis] = y[:, axis] - basis @ coefficients
+    parameters = 3 + int(np.count_nonzero(free))
+    white = np.sum(residual**2, axis=0) / max(n - 1 - parameters, 1)
+    return _moments(
+        reference,
+        measured,
+        nuisance,
+        time_base_state,
+        time_base_prior_sigma,
+        np.maximum(white, 1e-300),
+        _long_run_factor(residual, sample_time_s),
+        time_base_sigma,
+        rotation_rad_s,
+        sample_time_s,
+    )
+
+
+def planned_moments(
+    reference: FloatArray,
+    time_base_columns: FloatArray,
+    sample_time_s: FloatArray,
+    time_base_prior_sigma: FloatArray,
+    white_variance: float,
+    rotation_rad_s: float,
+) -> RateMoments:
+    """The moments a planned window would have (for predicted sigmas): the measured rates
+    taken as the reference, white noise of ``white_variance`` per sample (rad^2/s^2)."""
+    nuisance = _nuisance_columns(time_base_columns, sample_time_s)
+    return _moments(
+        reference,
+        reference,
+        nuisance,
+        np.zeros(5),
+        time_base_prior_sigma,
+        np.full(3, white_variance),
+        np.ones(3),
+        np.zeros(5),
+        rotation_rad_s,
+        sample_time_s,
+    )

@@ -1,0 +1,342 @@
+"""The samples mode: one triad from every sample of its rate windows, and its window means.
+
+One joint linear problem (Gauss-Newton's step from the windows' own time bases,
+which is where the references were evaluated):
+
+* the window means, as in the windows mode: ``y_w = K r_w + b (+ drift t_w) +
+  J_w nu_w + u_w + e_w``, each output axis with covariance ``diag(white / n) +
+  stated + extra`` (``gls.py``; ``extra`` is what REML finds on the windows
+  mode's own fit of the same means), where ``J_w nu_w`` is the mean's share of
+  the window's nuisance;
+* the centred samples of each rate window (``moments.py``), white with the
+  variance each window measured (times its long-run factor), which carry K and
+  the nuisance but not b;
+* each window's time base ``theta + nu`` with its prior, about zero.
+
+The nuisance (time offset, clock scale, table axes' phases and a bias trend per
+window) is estimated with K and b, so the time-alignment uncertainty is in the
+sigmas. A window whose samples do not fit the joint solution keeps only its mean
+(``REJECT_SIGMAS``). Dense normal equations (a few hundred unknowns: 15 plus 8 per rate
+window), Cholesky-solved; the parameter covariance is their inverse, scaled by
+``max(1, chi^2 / dof)``. Pure numpy and scipy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import LinAlgError, cho_factor, cho_solve, solve_triangular
+
+from turncal.service.calibration.gls import NO_EXTRA
+from turncal.service.calibration.moments import RateMoments
+from turncal.service.calibration.noise_model import BiasInstability, gauss_markov_covariance
+from turncal.service.calibration.solver import SolverError, TriadSolution, solve_triad
+
+FloatArray = NDArray[np.float64]
+
+MAX_PHASE_RAD = 2e-3
+"""Largest turn of a window's reference (rad) that its time base may be uncertain by, or
+be moved by in the joint solve, for its samples to be used: the time base enters
+linearly, and the neglected second-order term is about half this squared (2 ppm)."""
+REJECT_SIGMAS = 6.0
+"""A rate window's centred samples whose chi^2 exceeds its degrees of freedom by this many
+of its standard deviations do not follow the joint solution (a time base caught in the
+wrong basin, a table that did not turn as read): they are set aside, the window's mean
+is kept, and the solve is repeated."""
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where each unknown sits: b (3), drift (3, optional), K row-major (9), then the
+    free nuisance of each window with moments."""
+
+    drift: bool
+    nuisance: list[NDArray[np.int64]]
+
+    @property
+    def k_offset(self) -> int:
+        return 6 if self.drift else 3
+
+    def k_row(self, axis: int) -> slice:
+        return slice(self.k_offset + 3 * axis, self.k_offset + 3 * axis + 3)
+
+    @property
+    def size(self) -> int:
+        return self.k_offset + 9 + sum(len(index) for index in self.nuisance)
+
+
+def _layout(moments: Sequence[RateMoments | None], drift: bool) -> _Layout:
+    start = (6 if drift else 3) + 9
+    indices = []
+    for moment in moments:
+        count = 0 if moment is None else int(np.count_nonzero(moment.prior_sigma > 0.0))
+        indices.append(np.arange(start, start + count))
+        start += count
+    return _Layout(drift, indices)
+
+
+def _mean_design(
+    axis: int,
+    reference: FloatArray,
+    moments: Sequence[RateMoments | None],
+    time_s: FloatArray | None,
+    layout: _Layout,
+) -> FloatArray:
+    """(n, size) design of one output axis's window means."""
+    design = np.zeros((len(reference), layout.size))
+    design[:, axis] = 1.0
+    if time_s is not None:
+        design[:, 3 + axis] = time_s - time_s.mean()
+    design[:, layout.k_row(axis)] = reference
+    for row, (moment, index) in enumerate(zip(moments, layout.nuisance, strict=True)):
+        if moment is not None:
+            design[row, index] = moment.mean_sensitivity[axis, moment.prior_sigma > 0.0]
+    return design
+
+
+def _mean_variance(
+    axis: int, standard_error: FloatArray, moments: Sequence[RateMoments | None]
+) -> FloatArray:
+    """White variance of each window mean: from its moments when it has them."""
+    variance = standard_error[:, axis] ** 2
+    for row, moment in enumerate(moments):
+        if moment is not None:
+            variance[row] = (
+                moment.white_variance[axis] * moment.long_run_factor[axis] / moment.count
+            )
+    return variance
+
+
+@dataclass
+class _NormalEquations:
+    layout: _Layout
+    information: FloatArray
+    right: FloatArray
+    whitened: list[tuple[FloatArray, FloatArray]]
+
+
+def _normal_equations(
+    reference: FloatArray,
+    measured: FloatArray,
+    standard_error: FloatArray,
+    moments: Sequence[RateMoments | None],
+    time_s: FloatArray | None,
+    mean_covariance: list[FloatArray],
+) -> _NormalEquations:
+    """The means (each output axis with its (n, n) covariance), the samples and the priors."""
+    layout = _layout(moments, time_s is not None)
+    equations = _NormalEquations(
+        layout, np.zeros((layout.size, layout.size)), np.zeros(layout.size), []
+    )
+    for axis in range(3):
+        design = _mean_design(axis, reference, moments, time_s, layout)
+        covariance = np.diag(_mean_variance(axis, standard_error, moments)) + mean_covariance[axis]
+        lower = np.tril(cho_factor(covariance, lower=True)[0])
+        white_design = solve_triangular(lower, design, lower=True)
+        white_measured = solve_triangular(lower, measured[:, axis], lower=True)
+        equations.information += white_design.T @ white_design
+        equations.right += white_design.T @ white_measured
+        equations.whitened.append((white_design, white_measured))
+    for moment, index in zip(moments, layout.nuisance, strict=True):
+        if moment is not None:
+            _add_samples(equations.information, equations.right, moment, index, layout)
+    return equations
+
+
+def _factor(information: FloatArray) -> tuple[FloatArray, bool]:
+    try:
+        return cho_factor(information)  # type: ignore[no-any-return]
+    except LinAlgError:
+        raise SolverError(
+            "the plan cannot separate K, b and the windows' time bases (normal equations "
+            "not positive definite)"
+        ) from None
+
+
+def solve_samples(
+    reference: FloatArray,
+    measured: FloatArray,
+    standard_error: FloatArray,
+    moments: Sequence[RateMoments | None],
+    time_s: FloatArray | None = None,
+    stated: FloatArray | None = None,
+    span_s: tuple[FloatArray, FloatArray] | None = None,
+) -> TriadSolution:
+    """Solve one triad from window means (n, 3) and the rate windows' moments (None: a
+    window with its mean only, such as a static one); arguments as ``solve_triad``."""
+    if len(moments) != len(reference):
+        raise SolverError(f"{len(moments)} moments for {len(reference)} windows")
+    try:
+        windows_fit = solve_triad(reference, measured, standard_error, time_s, stated, span_s)
+        extra = windows_fit.extra or (NO_EXTRA,) * 3
+    except SolverError:  # the means alone cannot be solved: the samples may still resolve K
+        extra = (NO_EXTRA,) * 3
+    n = len(reference)
+    correlated = []
+    for axis in range(3):
+        covariance = np.zeros((n, n)) if stated is None else stated
+        if span_s is not None and extra[axis].sigma > 0.0:
+            covariance = covariance + gauss_markov_covariance(extra[axis], *span_s)
+        correlated.append(covariance)
+    kept = [None if m is None or m.phase_uncertainty_rad() > MAX_PHASE_RAD else m for m in moments]
+    rejected = [row for row, m in enumerate(moments) if m is not None and kept[row] is None]
+    while True:
+        equations = _normal_equations(reference, measured, standard_error, kept, time_s, correlated)
+        factor = _factor(equations.information)
+        estimate = cho_solve(factor, equations.right)
+        worst = _disagreeing(estimate, kept, equations.layout)
+        if worst is None:
+            break
+        kept[worst] = None  # its mean stays, as in the windows mode
+        rejected.append(worst)
+    covariance = cho_solve(factor, np.eye(equations.layout.size))
+    variance_factor = _variance_factors(estimate, equations.whitened, kept, equations.layout)
+    covariance *= max(1.0, float(np.max(variance_factor)))
+    solution = _solution(
+        estimate,
+        covariance,
+        reference,
+        measured,
+        kept,
+        time_s,
+        equations.layout,
+        extra,
+        variance_factor,
+    )
+    return dataclasses.replace(solution, samples_rejected=tuple(sorted(rejected)))
+
+
+def predicted_sigma(
+    reference: FloatArray,
+    standard_error: FloatArray,
+    moments: Sequence[RateMoments | None],
+    time_s: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """1-sigma of b (3,) and K (3, 3) that planned windows would give under white noise."""
+    n = len(reference)
+    zeros = np.zeros((n, n))
+    equations = _normal_equations(
+        reference, np.zeros_like(reference), standard_error, moments, time_s, [zeros] * 3
+    )
+    factor = _factor(equations.information)
+    sigma = np.sqrt(np.diag(cho_solve(factor, np.eye(equations.layout.size))))
+    k = equations.layout.k_offset
+    return sigma[:3], sigma[k : k + 9].reshape(3, 3)
+
+
+def _add_samples(
+    information: FloatArray,
+    right: FloatArray,
+    moment: RateMoments,
+    index: NDArray[np.int64],
+    layout: _Layout,
+) -> None:
+    """Add one window's centred samples and its time base's prior."""
+    free = moment.prior_sigma > 0.0
+    weights = moment.weights()
+    for axis in range(3):
+        k = layout.k_row(axis)
+        w = weights[axis]
+        information[k, k] += w * moment.rr
+        cross = w * moment.rn[axis][:, free]
+        information[k, index] += cross
+        information[index, k] += cross.T
+        information[np.ix_(index, index)] += w * moment.nn[axis][np.ix_(free, free)]
+        right[k] += w * moment.ry[axis]
+        right[index] += w * moment.ny[axis][free]
+    prior = moment.prior_sigma[free]
+    bounded = np.isfinite(prior)
+    information[index[bounded], index[bounded]] += 1.0 / prior[bounded] ** 2
+    right[index[bounded]] -= moment.state[free][bounded] / prior[bounded] ** 2
+
+
+def _centred_chi2(
+    estimate: FloatArray, moment: RateMoments, index: NDArray[np.int64], layout: _Layout
+) -> FloatArray:
+    """Per output axis, the weighted sum of squares of one window's centred samples."""
+    free = moment.prior_sigma > 0.0
+    chi2 = np.empty(3)
+    for axis in range(3):
+        x = np.concatenate([estimate[layout.k_row(axis)], estimate[index]])
+        linear = np.concatenate([moment.ry[axis], moment.ny[axis][free]])
+        quadratic = np.block(
+            [
+                [moment.rr, moment.rn[axis][:, free]],
+                [moment.rn[axis][:, free].T, moment.nn[axis][np.ix_(free, free)]],
+            ]
+        )
+        sum_squares = moment.yy[axis] - 2.0 * x @ linear + x @ quadratic @ x
+        chi2[axis] = moment.weights()[axis] * sum_squares
+    return chi2
+
+
+def _disagreeing(
+    estimate: FloatArray, moments: Sequence[RateMoments | None], layout: _Layout
+) -> int | None:
+    """The window whose samples fit the joint solution worst beyond chance, or whose time
+    base the solve moved beyond the linear model's reach (the first such)."""
+    worst, worst_excess = None, 0.0
+    for row, (moment, index) in enumerate(zip(moments, layout.nuisance, strict=True)):
+        if moment is None:
+            continue
+        change = np.zeros(len(moment.state))
+        change[moment.prior_sigma > 0.0] = estimate[index]
+        if moment.phase_shift_rad(change[:5]) > MAX_PHASE_RAD:
+            return row
+        dof = moment.count - 1
+        excess = (_centred_chi2(estimate, moment, index, layout).max() - dof) / np.sqrt(2 * dof)
+        if excess > REJECT_SIGMAS and excess > worst_excess:
+            worst, worst_excess = row, excess
+    return worst
+
+
+def _variance_factors(
+    estimate: FloatArray,
+    whitened: list[tuple[FloatArray, FloatArray]],
+    moments: Sequence[RateMoments | None],
+    layout: _Layout,
+) -> FloatArray:
+    """Per output axis, chi^2 / dof of the means and the centred samples together."""
+    chi2 = np.array([float(np.sum((y - A @ estimate) ** 2)) for A, y in whitened])
+    rows = float(len(whitened[0][1]))
+    for moment, index in zip(moments, layout.nuisance, strict=True):
+        if moment is not None:
+            chi2 += _centred_chi2(estimate, moment, index, layout)
+            rows += moment.count - 1
+    result: FloatArray = chi2 / max(rows - layout.size / 3.0, 1.0)
+    return result
+
+
+def _solution(
+    estimate: FloatArray,
+    covariance: FloatArray,
+    reference: FloatArray,
+    measured: FloatArray,
+    moments: Sequence[RateMoments | None],
+    time_s: FloatArray | None,
+    layout: _Layout,
+    extra: tuple[BiasInstability, ...],
+    variance_factor: FloatArray,
+) -> TriadSolution:
+    sigma = np.sqrt(np.diag(covariance))
+    k = slice(layout.k_offset, layout.k_offset + 9)
+    predicted = np.column_stack(
+        [_mean_design(axis, reference, moments, time_s, layout) @ estimate for axis in range(3)]
+    )
+    residuals = measured - predicted
+    return TriadSolution(
+        bias=estimate[:3].copy(),
+        K=estimate[k].reshape(3, 3).copy(),
+        bias_sigma=sigma[:3].copy(),
+        K_sigma=sigma[k].reshape(3, 3).copy(),
+        residuals=residuals,
+        residual_rms=float(np.sqrt(np.mean(residuals**2))),
+        variance_factor=variance_factor,
+        bias_drift=estimate[3:6].copy() if layout.drift else None,
+        bias_drift_sigma=sigma[3:6].copy() if layout.drift else None,
+        extra=extra,
+    )

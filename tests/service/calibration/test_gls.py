@@ -1,0 +1,109 @@
+"""Window means under a wandering bias: the generalised least squares keeps its sigmas honest.
+
+The noise of each window mean is simulated here on its own (a Gauss-Markov
+process on a 0.5 s grid, averaged over the window), not through noise_model's
+closed form, over the accelerometer rows of the shipped plans' kinematics.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from turncal.service.calibration.gls import fit_axis
+from turncal.service.calibration.noise_model import BiasInstability, instability_covariance
+from turncal.service.calibration.solver import design_matrix
+from turncal.service.plans.design import planned_rows
+from turncal.service.plans.search_path import SearchPath
+from turncal.service.plans.station_file import default_sim_station
+
+G = 9.80665
+UG = 1e-6 * G
+WHITE_UG_RTHZ = 100.0
+UNITS = 150
+
+
+@cache
+def plan(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Accelerometer rows of a shipped profile: reference (n, 3), window start and end (s)."""
+    accel, _ = planned_rows([SearchPath.of(environ={}).profile(name)], default_sim_station())
+    reference = np.array([row[0] for row in accel])
+    dwell = np.array([row[1] for row in accel])
+    middle = np.array([row[2] for row in accel])
+    return reference, middle - dwell / 2, middle + dwell / 2
+
+
+def wander(rng: np.random.Generator, terms: list[BiasInstability], start, end) -> np.ndarray:
+    """The window means of a sum of Gauss-Markov terms, from a 0.5 s grid."""
+    step = 0.5
+    grid = np.arange(start.min() - 1.0, end.max() + 1.0, step)
+    total = np.zeros(len(grid))
+    for term in terms:  # x_k = decay x_(k-1) + drive_k, from a stationary start
+        decay = np.exp(-step / term.tau_s)
+        drive = term.sigma * np.sqrt(1 - decay**2) * rng.standard_normal(len(grid))
+        start_value = term.sigma * rng.standard_normal()
+        total += lfilter([1.0], [1.0, -decay], drive, zi=[decay * start_value])[0]
+    cumulative = np.concatenate([[0.0], np.cumsum(total) * step])
+    low, high = np.searchsorted(grid, start), np.searchsorted(grid, end)
+    means: np.ndarray = (cumulative[high] - cumulative[low]) / ((high - low) * step)
+    return means
+
+
+def normalised_errors(
+    name: str,
+    truth: list[BiasInstability],
+    stated: list[BiasInstability],
+    seed: int,
+    correlated: bool = True,
+) -> np.ndarray:
+    """(estimate - true) / sigma of bias and K of one axis, for UNITS simulated units.
+
+    ``correlated`` False solves as weighted least squares of independent windows.
+    """
+    reference, start, end = plan(name)
+    design = design_matrix(reference, (start + end) / 2)
+    white = WHITE_UG_RTHZ * UG / np.sqrt(end - start)
+    covariance = instability_covariance(stated, start, end) if stated else None
+    rng = np.random.default_rng(seed)
+    errors = []
+    for _ in range(UNITS):
+        true = rng.normal(0.0, 1e-2, design.shape[1])
+        observed = design @ true + white * rng.standard_normal(len(start))
+        observed += wander(rng, truth, start, end)
+        span = (start, end) if correlated else None
+        fit = fit_axis(design, observed, white**2, covariance, span)
+        errors.append((fit.estimate - true) / np.sqrt(np.diag(fit.covariance)))
+    chosen = [0, -3, -2, -1]  # bias and the axis's row of K (the drift is not reported)
+    result: np.ndarray = np.array(errors)[:, chosen]
+    return result
+
+
+MEMS = [BiasInstability(50 * UG, 100.0), BiasInstability(30 * UG, 300.0)]
+
+
+@pytest.mark.parametrize("name", ["accel-24", "paper-accel-72"])
+def test_with_the_stated_instability_every_sigma_is_honest(name: str) -> None:
+    errors = normalised_errors(name, MEMS, MEMS, seed=1)
+    assert 0.85 < errors.std() < 1.15, errors.std(axis=0)
+    assert np.abs(errors).max() < 4.5
+
+
+def test_white_noise_alone_is_not_made_conservative_by_the_extra_term() -> None:
+    errors = normalised_errors("accel-24", [], [], seed=2)
+    assert 0.85 < errors.std() < 1.15, errors.std(axis=0)
+
+
+@pytest.mark.parametrize("name", ["accel-24", "paper-accel-72"])
+def test_without_a_stated_instability_the_residuals_keep_k_honest(name: str) -> None:
+    """REML's extra term alone: K stays honest; the bias needs what REML cannot see."""
+    errors = normalised_errors(name, MEMS, [], seed=3)
+    assert errors[:, 1:].std() < 1.35, errors.std(axis=0)
+
+
+def test_independent_windows_are_not_honest_under_a_wandering_bias() -> None:
+    """What the test above guards against: the paper's weighted LS, the same data."""
+    errors = normalised_errors("paper-accel-72", MEMS, [], seed=4, correlated=False)
+    assert errors.std() > 2.0, errors.std(axis=0)

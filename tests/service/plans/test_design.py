@@ -1,0 +1,92 @@
+"""The plan check in both solver modes, targets, and the refusals before anything moves."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from turncal.service.plans.design import PlanCheck, PlanRefused, accept_plan, check_plan
+from turncal.service.plans.parts import PartLimits
+from turncal.service.plans.profiles import Profile, parse_profile
+from turncal.service.plans.search_path import SearchPath
+from turncal.service.plans.station_file import default_sim_station
+from turncal.service.plans.targets import BIAS_FACTOR, PAPER_PLANS, compare
+
+SEARCH = SearchPath.of(environ={})
+STATION = default_sim_station()
+
+
+def check(*names: str) -> PlanCheck:
+    return check_plan([SEARCH.profile(name) for name in names], STATION)
+
+
+def test_the_samples_mode_predicts_far_smaller_gyro_K_sigmas_on_the_paper_plans() -> None:
+    """The paper's 21 rates: a regression on every sample against one on 21 means (the
+    design document's 10 to 17 times, from the same kinematics)."""
+    gyro = check(*PAPER_PLANS).triads["gyro"]
+    assert gyro is not None
+    for axis in "xyz":
+        name = f"gyro.K.{axis}{axis}"
+        assert 5.0 < gyro.sigma[name] / gyro.samples_sigma[name] < 25.0
+    accel = check(*PAPER_PLANS).triads["accel"]
+    assert accel is not None and accel.samples_sigma == accel.sigma  # static windows only
+
+
+def test_the_rapid_plan_reaches_the_paper_in_a_quarter_of_its_dwell() -> None:
+    paper, rapid = check(*PAPER_PLANS), check("rapid")
+    assert rapid.total_time_s <= paper.dwell_s / 4.0  # 855 s of the paper's 3,420 s
+    for mode in ("windows", "samples"):
+        verdict = compare(rapid, paper, mode)
+        assert verdict.reached, verdict
+        assert verdict.worst_matrix[1] <= 1.0 and verdict.worst_bias[1] <= BIAS_FACTOR
+
+
+def test_the_quick_plan_misses_the_paper_in_the_windows_mode() -> None:
+    verdict = compare(check("accel-24", "gyro-quick"), check(*PAPER_PLANS), "windows")
+    assert not verdict.reached and verdict.worst_matrix[0].startswith("gyro.K.")
+
+
+def middle_spin_plan() -> list[Profile]:
+    """Static positions for the accelerometer, and two spins of the middle axis while the
+    inner one turns slowly: its rate turns through the body during each window, which
+    its samples see and its mean averages away."""
+    statics = [
+        {"static": {"angles_deg": angles, "dwell_s": 10.0}}
+        for angles in ([0, 0, 0], [0, 0, 90], [0, 0, 180], [0, 0, 270], [0, 90, 0], [0, -90, 0])
+    ]
+    rates = [
+        {"rate": {"rates_deg_s": [0, -140, -18], "start_deg": [0, -15, 15], "dwell_s": 10.0}},
+        {"rate": {"rates_deg_s": [4, -40, -16], "start_deg": [300, 60, 150], "dwell_s": 10.0}},
+    ]
+    profile = parse_profile({"name": "middle-spin", "description": "x", "steps": statics + rates})
+    return [profile]
+
+
+def test_a_plan_only_the_samples_determine_is_refused_in_the_windows_mode() -> None:
+    plan = middle_spin_plan()
+    with pytest.raises(PlanRefused, match=r"not determined.*samples mode determines"):
+        accept_plan(plan, STATION)
+    accepted = accept_plan(plan, STATION.with_solver_mode("samples"))
+    assert accepted.steps == 8
+
+
+def test_a_plan_whose_predicted_sigma_fails_the_part_is_refused() -> None:
+    part = SEARCH.part("SIM-IMU")
+    tight = dataclasses.replace(part, sigma_max={**part.sigma_max, "gyro.K.zz": 1.0})
+    plan = [SEARCH.profile("accel-24"), SEARCH.profile("gyro-quick")]
+    accept_plan(plan, STATION, part)
+    with pytest.raises(PlanRefused, match=r"predicted sigma of gyro.K.zz .* above part SIM-IMU"):
+        accept_plan(plan, STATION, tight)
+
+
+def test_limits_are_judged_at_the_noise_the_part_states() -> None:
+    plan = [SEARCH.profile("accel-24"), SEARCH.profile("gyro-quick")]
+    part: PartLimits = SEARCH.part("SIM-IMU-MEMS")
+    predicted = accept_plan(plan, STATION, part).check.triads["gyro"]
+    default = check("accel-24", "gyro-quick").triads["gyro"]
+    assert predicted is not None and default is not None
+    stated = part.noise["gyro"].white_density
+    assert stated is not None
+    ratio = predicted.sigma["gyro.K.xx"] / default.sigma["gyro.K.xx"]
+    assert ratio == pytest.approx(stated / (0.005 * 3.141592653589793 / 180.0), rel=1e-6)

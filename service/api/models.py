@@ -10,6 +10,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from turncal.service.calibration.records import SolverMode
 from turncal.service.store.keys import Role
 
 SERIAL_PATTERN = r"^[0-9A-Za-z_-]{1,32}$"
@@ -44,7 +45,7 @@ class StartRun(Body):
     profiles: list[Annotated[str, Field(min_length=1, max_length=256)]] = Field(
         min_length=1, max_length=8, description="Profile names, run in order."
     )
-    mode: Literal["windows", "samples"] | None = Field(
+    mode: SolverMode | None = Field(
         default=None,
         description="Solver mode: windows (window means, the paper's method) or samples "
         "(every sample of the rate windows as well); default the station file's.",
@@ -163,7 +164,7 @@ class CalibrationView(BaseModel):
     run_id: int
     created_at: str
     solver_version: str
-    solver_mode: Literal["windows", "samples"] = Field(
+    solver_mode: SolverMode = Field(
         description="windows: window means (the paper's method); samples: every sample too."
     )
     profile_hash: str

@@ -17,12 +17,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Final, Literal
 
 import numpy as np
 
 from turncal.service.calibration.noise_model import TriadNoise, instability_covariance
-from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate, WindowRecord
+from turncal.service.calibration.records import (
+    CalibrationRecord,
+    ParameterEstimate,
+    SolverMode,
+    WindowRecord,
+)
 from turncal.service.calibration.samples_solver import solve_samples
 from turncal.service.calibration.solver import (
     SOLVER_VERSION,
@@ -37,8 +41,6 @@ from turncal.service.calibration.solver import (
 DEG = np.pi / 180.0
 G_STANDARD = 9.80665
 TRIADS = ("accel", "gyro")
-SolverMode = Literal["windows", "samples"]
-SOLVER_MODES: Final[tuple[SolverMode, ...]] = ("windows", "samples")
 
 
 @dataclass(frozen=True)

@@ -49,23 +49,24 @@ class AxisFit:
 
 
 @dataclass(frozen=True)
-class _Whitened:
+class Whitened:
     design: FloatArray
     observed: FloatArray
     log_det: float
 
 
-def _whiten(design: FloatArray, observed: FloatArray, covariance: FloatArray) -> _Whitened:
+def whiten(design: FloatArray, observed: FloatArray, covariance: FloatArray) -> Whitened:
+    """``L^-1 design`` and ``L^-1 observed`` for ``covariance = L L^T``, and ``log det``."""
     lower, _ = cho_factor(covariance, lower=True)
     lower = np.tril(lower)
-    return _Whitened(
+    return Whitened(
         solve_triangular(lower, design, lower=True),
         solve_triangular(lower, observed, lower=True),
         2.0 * float(np.sum(np.log(np.diag(lower)))),
     )
 
 
-def _restricted_deviance(whitened: _Whitened) -> float:
+def _restricted_deviance(whitened: Whitened) -> float:
     """-2 log restricted likelihood, up to a constant."""
     q, r = np.linalg.qr(whitened.design)
     residual = whitened.observed - q @ (q.T @ whitened.observed)
@@ -81,14 +82,14 @@ def _extra_term(
     end_s: FloatArray,
 ) -> BiasInstability:
     """The Gauss-Markov term (variance, tau) added to ``base`` that REML prefers (or none)."""
-    best = (_restricted_deviance(_whiten(design, observed, base)), NO_EXTRA)
+    best = (_restricted_deviance(whiten(design, observed, base)), NO_EXTRA)
     scale = float(np.median(np.diag(base)))
     for tau in EXTRA_TAUS_S:
         shape = gauss_markov_covariance(BiasInstability(1.0, tau), start_s, end_s)
 
         def deviance(log_variance: float, shape: FloatArray = shape) -> float:
             covariance = base + np.exp(log_variance) * shape
-            return _restricted_deviance(_whiten(design, observed, covariance))
+            return _restricted_deviance(whiten(design, observed, covariance))
 
         low, high = np.log(scale) - 12.0, np.log(scale) + 8.0
         found = minimize_scalar(
@@ -118,7 +119,7 @@ def fit_axis(
         extra = _extra_term(design, observed, base, *span_s)
         if extra.sigma > 0.0:
             covariance = base + gauss_markov_covariance(extra, *span_s)
-    whitened = _whiten(design, observed, covariance)
+    whitened = whiten(design, observed, covariance)
     estimate = np.asarray(np.linalg.lstsq(whitened.design, whitened.observed, rcond=None)[0], float)
     residual = whitened.observed - whitened.design @ estimate
     chi2_per_dof = float(residual @ residual) / (n - width)

@@ -160,10 +160,28 @@ def _nuisance_columns(time_base_columns: FloatArray, sample_time_s: FloatArray) 
     return nuisance
 
 
+@dataclass(frozen=True)
+class _Centred:
+    """A window's reference, measured rates and nuisance columns minus their means."""
+
+    reference: FloatArray
+    measured: FloatArray
+    nuisance: FloatArray
+    nuisance_mean: FloatArray
+
+    @classmethod
+    def of(cls, reference: FloatArray, measured: FloatArray, nuisance: FloatArray) -> _Centred:
+        mean = nuisance.mean(axis=0)
+        return cls(
+            reference - reference.mean(axis=0),
+            measured - measured.mean(axis=0),
+            nuisance - mean,
+            mean,
+        )
+
+
 def _moments(
-    reference: FloatArray,
-    measured: FloatArray,
-    nuisance: FloatArray,
+    centred: _Centred,
     state: FloatArray,
     prior: FloatArray,
     white_variance: FloatArray,
@@ -172,20 +190,18 @@ def _moments(
     rotation_rad_s: float,
     sample_time_s: FloatArray,
 ) -> RateMoments:
-    r = reference - reference.mean(axis=0)
-    y = measured - measured.mean(axis=0)
-    centred = nuisance - nuisance.mean(axis=0)
+    r, y, n = centred.reference, centred.measured, centred.nuisance
     return RateMoments(
-        count=len(reference),
+        count=len(r),
         rr=r.T @ r,
         ry=y.T @ r,
-        rn=np.einsum("ij,iak->ajk", r, centred),
-        nn=np.einsum("iak,ial->akl", centred, centred),
-        ny=np.einsum("iak,ia->ak", centred, y),
+        rn=np.einsum("ij,iak->ajk", r, n),
+        nn=np.einsum("iak,ial->akl", n, n),
+        ny=np.einsum("iak,ia->ak", n, y),
         yy=np.sum(y**2, axis=0),
         state=np.concatenate([state, np.zeros(3)]),
         prior_sigma=np.concatenate([prior, np.full(3, np.inf)]),
-        mean_sensitivity=nuisance.mean(axis=0),
+        mean_sensitivity=centred.nuisance_mean,
         white_variance=white_variance,
         long_run_factor=long_run_factor,
         time_base_sigma=time_base_sigma,
@@ -213,22 +229,17 @@ def rate_moments(
     fitted 1-sigmas are ``time_base_sigma`` (5,).
     """
     n = len(reference)
-    nuisance = _nuisance_columns(time_base_columns, sample_time_s)
+    centred = _Centred.of(reference, measured, _nuisance_columns(time_base_columns, sample_time_s))
     free = np.concatenate([time_base_prior_sigma, np.full(3, np.inf)]) > 0.0
-    r = reference - reference.mean(axis=0)
-    y = measured - measured.mean(axis=0)
-    centred = nuisance - nuisance.mean(axis=0)
-    residual = np.empty_like(y)
+    residual = np.empty_like(centred.measured)
     for axis in range(3):
-        basis = np.column_stack([r, centred[:, axis, free]])
-        coefficients = np.linalg.lstsq(basis, y[:, axis], rcond=None)[0]
-        residual[:, axis] = y[:, axis] - basis @ coefficients
+        basis = np.column_stack([centred.reference, centred.nuisance[:, axis, free]])
+        observed = centred.measured[:, axis]
+        residual[:, axis] = observed - basis @ np.linalg.lstsq(basis, observed, rcond=None)[0]
     parameters = 3 + int(np.count_nonzero(free))
     white = np.sum(residual**2, axis=0) / max(n - 1 - parameters, 1)
     return _moments(
-        reference,
-        measured,
-        nuisance,
+        centred,
         time_base_state,
         time_base_prior_sigma,
         np.maximum(white, 1e-300),
@@ -251,9 +262,7 @@ def planned_moments(
     taken as the reference, white noise of ``white_variance`` per sample (rad^2/s^2)."""
     nuisance = _nuisance_columns(time_base_columns, sample_time_s)
     return _moments(
-        reference,
-        reference,
-        nuisance,
+        _Centred.of(reference, reference, nuisance),
         np.zeros(5),
         time_base_prior_sigma,
         np.full(3, white_variance),

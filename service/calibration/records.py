@@ -7,9 +7,14 @@ m/s^2, angular rate rad/s. Angles are degrees, rates deg/s (table level).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
 from turncal.service.calibration.moments import RateMoments
+
+SolverMode = Literal["windows", "samples"]
+"""How the solver uses a unit's windows: their means (the paper's method) or also every
+sample of its rate windows (``samples_solver.py``)."""
+SOLVER_MODES: Final[tuple[SolverMode, ...]] = ("windows", "samples")
 
 WindowKind = Literal["static", "rate"]
 
@@ -96,4 +101,4 @@ class CalibrationRecord:
     limits_version: int | None = None
     passed: bool | None = None
     failures: list[dict[str, Any]] = field(default_factory=list)
-    solver_mode: str = "windows"
+    solver_mode: SolverMode = "windows"

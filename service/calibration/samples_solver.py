@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import LinAlgError, cho_factor, cho_solve, solve_triangular
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
-from turncal.service.calibration.gls import NO_EXTRA
+from turncal.service.calibration.gls import NO_EXTRA, whiten
 from turncal.service.calibration.moments import RateMoments
 from turncal.service.calibration.noise_model import BiasInstability, gauss_markov_covariance
 from turncal.service.calibration.solver import SolverError, TriadSolution, solve_triad
@@ -135,12 +135,10 @@ def _normal_equations(
     for axis in range(3):
         design = _mean_design(axis, reference, moments, time_s, layout)
         covariance = np.diag(_mean_variance(axis, standard_error, moments)) + mean_covariance[axis]
-        lower = np.tril(cho_factor(covariance, lower=True)[0])
-        white_design = solve_triangular(lower, design, lower=True)
-        white_measured = solve_triangular(lower, measured[:, axis], lower=True)
-        equations.information += white_design.T @ white_design
-        equations.right += white_design.T @ white_measured
-        equations.whitened.append((white_design, white_measured))
+        white = whiten(design, measured[:, axis], covariance)
+        equations.information += white.design.T @ white.design
+        equations.right += white.design.T @ white.observed
+        equations.whitened.append((white.design, white.observed))
     for moment, index in zip(moments, layout.nuisance, strict=True):
         if moment is not None:
             _add_samples(equations.information, equations.right, moment, index, layout)

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from turncal.service.calibration.calibrate import SOLVER_MODES
+from turncal.service.calibration.records import SOLVER_MODES
 from turncal.service.cli.common import (
     FAILED,
     ConfigOption,

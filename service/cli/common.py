@@ -19,7 +19,7 @@ from turncal.drivers.imu import ImuError
 from turncal.drivers.link import LinkError
 from turncal.drivers.modbus_client import ModbusError
 from turncal.drivers.turntable import TurntableError
-from turncal.service.calibration.calibrate import SolverMode
+from turncal.service.calibration.records import SolverMode
 from turncal.service.calibration.solver import SolverError
 from turncal.service.plans.design import NoiseSpecError, PlanRefused
 from turncal.service.plans.parts import PartError

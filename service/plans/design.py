@@ -126,16 +126,16 @@ def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> 
     return np.asarray(rate.mean(axis=0), dtype=np.float64)
 
 
-def _planned_moments(
-    geometry: Geometry, step: RateStep, accel_deg_s2: float, earth: FloatArray, density: float
-) -> RateMoments:
+def _planned_moments(table: _PlannedTable, step: RateStep, density: float) -> RateMoments:
     """The centred samples a planned rate window would give (rad/s, body axes)."""
+    geometry = table.geometry
     count = max(2001, int(step.dwell_s * PREDICTION_RATE_HZ))
-    time, angles = _window_angles(step, accel_deg_s2, count)
+    time, angles = _window_angles(step, table.accel_limit, count)
     gimbal = geometry.gimbal_angles_rad(angles)
     gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
     table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rates)
-    rate = kinematics.angular_rate_reference(kinematics.C_nb(geometry, gimbal), earth, table_rate)
+    attitude = kinematics.C_nb(geometry, gimbal)
+    rate = kinematics.angular_rate_reference(attitude, table.earth, table_rate)
     derivative = np.gradient(rate, time, axis=0)
     columns = np.zeros((count, 3, 5))
     columns[:, :, 0] = derivative
@@ -150,16 +150,34 @@ Row = tuple[FloatArray, float, float, RateStep | None]
 """(reference in SI units, dwell s, predicted window mid time s, the rate step or None)."""
 
 
+@dataclass(frozen=True)
+class _PlannedTable:
+    """What the planned kinematics need of a station: geometry, the Earth rate (rad/s,
+    ENU), the slowest axis's acceleration limit (deg/s^2)."""
+
+    geometry: Geometry
+    earth: FloatArray
+    accel_limit: float
+
+    @classmethod
+    def of(cls, station: StationConfig) -> _PlannedTable:
+        table = station.turntable
+        return cls(
+            Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2])),
+            kinematics.earth_rate_local(station.site.latitude_deg),
+            min(axis.accel_max_deg_s2 for axis in table.limits.axes()),
+        )
+
+
 def planned_rows(
     profiles: Sequence[Profile], station: StationConfig
 ) -> tuple[list[Row], list[Row]]:
     """The planned rows of the accel and the gyro triads: (reference in SI units, dwell s,
     predicted window mid time s), from the kinematics of the planned steps."""
     table = station.turntable
-    geometry = Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2]))
+    planned = _PlannedTable.of(station)
+    geometry, earth, accel_limit = planned.geometry, planned.earth, planned.accel_limit
     g = g_local(station.site)
-    earth = kinematics.earth_rate_local(station.site.latitude_deg)
-    accel_limit = min(axis.accel_max_deg_s2 for axis in table.limits.axes())
     accel_rows: list[Row] = []
     gyro_rows: list[Row] = []
     elapsed = 0.0
@@ -214,13 +232,9 @@ def _samples_sigma(
     rows: list[Row], density: float, station: StationConfig, time: FloatArray | None
 ) -> tuple[FloatArray, FloatArray]:
     """Predicted b and K sigmas of the gyro in the samples mode (SI units)."""
-    table = station.turntable
-    geometry = Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2]))
-    earth = kinematics.earth_rate_local(station.site.latitude_deg)
-    accel_limit = min(axis.accel_max_deg_s2 for axis in table.limits.axes())
+    table = _PlannedTable.of(station)
     moments = [
-        None if step is None else _planned_moments(geometry, step, accel_limit, earth, density)
-        for _, _, _, step in rows
+        None if step is None else _planned_moments(table, step, density) for _, _, _, step in rows
     ]
     reference = np.array([row[0] for row in rows])
     error = np.repeat((density / np.sqrt([row[1] for row in rows]))[:, None], 3, axis=1)

@@ -14,6 +14,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from turncal.service.calibration import kinematics
+from turncal.service.calibration.records import SolverMode
 from turncal.service.calibration.windows import SlotKinematics
 
 Triple = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -162,7 +163,7 @@ class SolverConfig(_Strict):
     """
 
     bias_drift: bool = True
-    mode: Literal["windows", "samples"] = "windows"
+    mode: SolverMode = "windows"
 
 
 class FoldersConfig(_Strict):
@@ -203,7 +204,7 @@ class StationConfig(_Strict):
             raise ValueError(f"slot ids must be unique, repeated: {duplicates}")
         return self
 
-    def with_solver_mode(self, mode: Literal["windows", "samples"] | None) -> StationConfig:
+    def with_solver_mode(self, mode: SolverMode | None) -> StationConfig:
         """This station with its solver mode replaced by ``mode`` (None: as it is)."""
         if mode is None:
             return self

@@ -8,8 +8,9 @@ is at most the target's and every bias sigma at most ``BIAS_FACTOR`` times it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final, Literal
+from typing import Final
 
+from turncal.service.calibration.records import SolverMode
 from turncal.service.plans.design import PlanCheck
 
 PAPER_PLANS: Final = ("paper-accel-72", "paper-gyro-21")
@@ -22,7 +23,7 @@ class TargetVerdict:
     """One mode's comparison: the worst ratio of a K (scale and misalignment matrix) sigma
     and of a bias sigma (plan over target, with the parameter's name)."""
 
-    mode: Literal["windows", "samples"]
+    mode: SolverMode
     worst_matrix: tuple[str, float]
     worst_bias: tuple[str, float]
 
@@ -31,9 +32,7 @@ class TargetVerdict:
         return self.worst_matrix[1] <= 1.0 and self.worst_bias[1] <= BIAS_FACTOR
 
 
-def compare(
-    check: PlanCheck, target: PlanCheck, mode: Literal["windows", "samples"]
-) -> TargetVerdict:
+def compare(check: PlanCheck, target: PlanCheck, mode: SolverMode) -> TargetVerdict:
     """Predicted sigmas of ``check`` in ``mode`` against those of ``target`` (windows mode)."""
     ratios: dict[str, float] = {}
     for triad in ("accel", "gyro"):

@@ -17,8 +17,8 @@ from pathlib import Path
 
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
-from turncal.service.calibration.calibrate import SolverMode, calibration_record
-from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.calibration.calibrate import calibration_record
+from turncal.service.calibration.records import CalibrationRecord, SolverMode
 from turncal.service.plans.design import CheckedPlan
 from turncal.service.plans.parts import PartLimits
 from turncal.service.plans.station_file import (
@@ -344,8 +344,9 @@ def solve_run(
     if mode is not None:
         solver = solver.model_copy(update={"mode": mode})
     calibrations = {}
+    counts, _ = store.window_counts(run_id)
     for slot in run.slots:
-        if store.window_counts(run_id)[0].get(slot.slot, 0) == 0:
+        if counts.get(slot.slot, 0) == 0:
             continue
         record = _solve_slot(store, run, slot, solver, parts)
         calibrations[slot.slot] = store.add_calibration(record)

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, cast
+from typing import Any, cast
 
 from sqlalchemy import func, insert, select, update
 from sqlalchemy.engine import Connection, RowMapping
 
+from turncal.service.calibration.records import SOLVER_MODES, SolverMode
 from turncal.service.store.base import StoreBase, StoreError
 from turncal.service.store.lifecycle import (
     ACTIVE_STATUSES,
@@ -39,11 +40,8 @@ class SlotRequest:
     part: str = ""
 
 
-SolverModeName = Literal["windows", "samples"]
-
-
-def _solver_mode(value: object) -> SolverModeName:
-    if value not in ("windows", "samples"):
+def _solver_mode(value: object) -> SolverMode:
+    if value not in SOLVER_MODES:
         raise StoreError(f"stored run request has an unknown solver mode {value!r}")
     return value
 
@@ -57,7 +55,7 @@ class RunRequest:
     profiles: tuple[str, ...]
     lot: str
     part: str
-    mode: SolverModeName | None = None
+    mode: SolverMode | None = None
 
     def as_json(self) -> dict[str, Any]:
         """The request as stored (and hashed for Idempotency-Key checks)."""

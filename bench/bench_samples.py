@@ -27,7 +27,8 @@ from pathlib import Path
 
 from turncal.service.calibration.calibrate import solve_windows
 from turncal.service.calibration.records import SOLVER_MODES
-from turncal.service.plans.design import accept_plan, check_plan
+from turncal.service.plans.acceptance import accept_plan
+from turncal.service.plans.design import check_plan
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import default_sim_station
 from turncal.service.plans.targets import PAPER_PLANS, compare

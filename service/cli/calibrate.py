@@ -36,7 +36,8 @@ from turncal.service.cli.output import (
     verdict_line,
     write_json,
 )
-from turncal.service.plans.design import NoiseSpec, accept_plan, check_plan
+from turncal.service.plans.acceptance import accept_plan
+from turncal.service.plans.design import NoiseSpec, check_plan
 from turncal.service.plans.search_path import SearchPath, load_profile
 from turncal.service.plans.station_file import StationConfig, default_sim_station, load_station
 from turncal.service.plans.targets import PAPER_PLANS, compare

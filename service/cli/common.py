@@ -21,7 +21,8 @@ from turncal.drivers.modbus_client import ModbusError
 from turncal.drivers.turntable import TurntableError
 from turncal.service.calibration.records import SolverMode
 from turncal.service.calibration.solver import SolverError
-from turncal.service.plans.design import NoiseSpecError, PlanRefused
+from turncal.service.plans.acceptance import PlanRefused
+from turncal.service.plans.design import NoiseSpecError
 from turncal.service.plans.parts import PartError
 from turncal.service.plans.profiles import ProfileError
 from turncal.service.plans.station_file import StationConfigError

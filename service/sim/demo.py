@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from turncal.drivers.sim.servers import ImuFormat
-from turncal.service.plans.design import accept_plan
+from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import load_station
 from turncal.service.station.connections import apply_overrides, build_drivers

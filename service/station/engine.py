@@ -26,7 +26,7 @@ from prometheus_client import CollectorRegistry
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.records import WindowRecord
-from turncal.service.plans.design import CheckedPlan, PlanRefused, accept_plan
+from turncal.service.plans.acceptance import CheckedPlan, PlanRefused, accept_plan
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.station.connections import StationDrivers

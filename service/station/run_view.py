@@ -16,7 +16,7 @@ from typing import Annotated
 from pydantic import Field
 
 from turncal.service.calibration.records import CalibrationRecord
-from turncal.service.plans.design import CheckedPlan
+from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.parts import Failure
 from turncal.service.station.sequencer import Progress, RunControl
 from turncal.service.store import Store

@@ -19,7 +19,7 @@ from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.calibrate import calibration_record
 from turncal.service.calibration.records import CalibrationRecord, SolverMode
-from turncal.service.plans.design import CheckedPlan
+from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.parts import PartLimits
 from turncal.service.plans.station_file import (
     SolverConfig,

@@ -34,7 +34,7 @@ from turncal.service.calibration.windows import (
     WindowQualityError,
     reduce_on_arrivals,
 )
-from turncal.service.plans.design import CheckedPlan
+from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.profiles import StaticStep, Step
 from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.streams import SlotStream

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from turncal.service.calibration.records import SolverMode
-from turncal.service.plans.design import accept_plan
+from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import SearchPath, load_profile
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.station.connections import build_drivers

@@ -6,7 +6,8 @@ import dataclasses
 
 import pytest
 
-from turncal.service.plans.design import PlanCheck, PlanRefused, accept_plan, check_plan
+from turncal.service.plans.acceptance import PlanRefused, accept_plan
+from turncal.service.plans.design import PlanCheck, check_plan
 from turncal.service.plans.parts import PartLimits
 from turncal.service.plans.profiles import Profile, parse_profile
 from turncal.service.plans.search_path import SearchPath

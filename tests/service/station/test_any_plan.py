@@ -21,7 +21,7 @@ import pytest
 from tests.support.calibration import normalised_errors, resolved
 from tests.support.stations import sim_station
 from turncal.service.calibration.records import SOLVER_MODES
-from turncal.service.plans.design import PlanRefused, accept_plan, undetermined
+from turncal.service.plans.acceptance import PlanRefused, accept_plan, undetermined
 from turncal.service.plans.parts import load_part_file
 from turncal.service.plans.profiles import Profile, parse_profile
 from turncal.service.station.connections import build_drivers

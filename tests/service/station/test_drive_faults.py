@@ -13,7 +13,7 @@ import pytest
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.fieldbus import FieldbusServers
 from turncal.drivers.sim.servers import ImuFormat, SimServers
-from turncal.service.plans.design import accept_plan
+from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import load_profile
 from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers

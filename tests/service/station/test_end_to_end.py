@@ -9,7 +9,8 @@ from tests.support.calibration import calibrate, normalised_errors, resolved
 from tests.support.stations import sim_station
 from turncal.service.calibration.calibrate import solve_windows
 from turncal.service.calibration.units import report_scale
-from turncal.service.plans.design import PlanRefused, check_plan
+from turncal.service.plans.acceptance import PlanRefused
+from turncal.service.plans.design import check_plan
 from turncal.service.plans.search_path import load_profile
 from turncal.service.station.runner import RunError, RunResult, solve_run
 from turncal.service.store import Store

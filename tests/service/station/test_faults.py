@@ -7,7 +7,7 @@ import pytest
 
 from tests.support.stations import sim_station
 from turncal.drivers.sim import SimBench
-from turncal.service.plans.design import accept_plan
+from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import load_profile
 from turncal.service.station.connections import StationDrivers
 from turncal.service.station.runner import RunContext, RunError, execute_run

@@ -17,7 +17,7 @@ from tests.support.plans import HANG_S, short_plan
 from tests.support.stations import sim_station
 from turncal.drivers.sim import SimBench
 from turncal.drivers.turntable import AxesReading
-from turncal.service.plans.design import CheckedPlan, accept_plan
+from turncal.service.plans.acceptance import CheckedPlan, accept_plan
 from turncal.service.plans.profiles import RateStep
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.station.connections import StationDrivers

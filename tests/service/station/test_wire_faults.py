@@ -9,7 +9,7 @@ import pytest
 from turncal.drivers.sim import SimBench
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.servers import ImuFormat, ServerUrls, SimServers
-from turncal.service.plans.design import accept_plan
+from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import load_profile
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.sim.simulator import wire_station

@@ -297,7 +297,7 @@ class Sequencer:
                 self.stats.retried_windows += 1
         committed = list(records.values())
         if self.raw is not None:  # the samples on disk before the windows made of them
-            self.raw.sync()
+            await asyncio.to_thread(self.raw.sync)  # an fsync must not stall the readers
         window_ids = self.store.add_windows(committed)
         if self.hooks.windows is not None:
             self.hooks.windows(

@@ -54,8 +54,10 @@ def gyro_K_sigma(result: RunResult) -> np.ndarray:
 
 def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
     """20 units, different truths, solved in both modes from the same windows: honest in
-    each, and the samples mode's gyro K sigmas are several times smaller."""
+    each, and the samples mode's gyro K sigmas several times smaller (the median ratio:
+    on a loaded host some windows' samples are set aside and keep only their means)."""
     errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
+    ratios = []
     for run in range(10):
         serials = [f"{0xA0000000 + 16 * run + slot:08X}" for slot in range(2)]
         result, truths = calibrate(sim_station(2, seed=run + 1), store, serials, QUICK)
@@ -63,7 +65,8 @@ def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
         errors["windows"].append(normalised_errors(result, truths))
         errors["samples"].append(normalised_errors(samples, truths))
         assert {r.solver_mode for r in samples.calibrations.values()} == {"samples"}
-        assert np.all(gyro_K_sigma(samples) < gyro_K_sigma(result) / 2.0)
+        ratios.append(gyro_K_sigma(result) / gyro_K_sigma(samples))
+    assert np.median(ratios) > 3.0, np.round(np.percentile(ratios, [0, 50, 100]), 1)
     assert len(np.concatenate(errors["samples"])) == 20 * 24
     assert_honest(errors)
 

@@ -2,19 +2,25 @@
 
 The rows of one output axis have the covariance
 
-    C = diag(white) + stated + v R(tau)
+    C = diag(white) + stated + extra
 
 ``white`` is each row's own variance (a window's standard error squared),
 ``stated`` the covariance of the bias instability the part's datasheet states
-(``noise_model.py``), and ``v R(tau)`` one more Gauss-Markov term that the
-rows themselves ask for: its variance ``v >= 0`` and correlation time (from
-``EXTRA_TAUS_S``) maximise the restricted likelihood (REML, which does not
-count the fitted parameters as information about the noise). A unit noisier
+(``noise_model.py``), and ``extra`` the Gauss-Markov wander the rows
+themselves ask for. For each correlation time tau of a grid (30 s, doubling,
+up to the rows' time span: a slower wander looks like the bias and its drift
+to the residuals), the variance ``v(tau) >= 0`` that maximises the restricted
+likelihood (REML, which does not count the fitted parameters as information
+about the noise) is found; the candidates, and "no wander", are then averaged
+with weights proportional to their restricted likelihoods (a uniform prior over
+log tau). The average of Gauss-Markov covariances is itself a sum of
+Gauss-Markov terms, ``sum_k w_k v_k R(tau_k)``, so ``extra`` is a tuple of
+terms. Averaging, rather than keeping the likeliest tau, keeps a wander whose
+correlation time the rows cannot pin down in the bias's sigma. A unit noisier
 than its datasheet, or a part with none, so gets its wander from its own
-residuals; what REML cannot see (a wander so slow that it looks like the bias
-or its drift) only the stated term carries. The parameter covariance is
-``(A^T C^-1 A)^-1``, scaled by ``max(1, chi^2 / dof)`` of the whitened residuals.
-Pure numpy and scipy.
+residuals; what REML cannot see (a wander slower than the run) only the stated
+term carries. The parameter covariance is ``(A^T C^-1 A)^-1``, scaled by
+``max(1, chi^2 / dof)`` of the whitened residuals. Pure numpy and scipy.
 """
 
 from __future__ import annotations
@@ -26,26 +32,31 @@ from numpy.typing import NDArray
 from scipy.linalg import cho_factor, solve_triangular
 from scipy.optimize import minimize_scalar
 
-from turncal.service.calibration.noise_model import BiasInstability, gauss_markov_covariance
+from turncal.service.calibration.noise_model import (
+    BiasInstability,
+    gauss_markov_covariance,
+    instability_covariance,
+)
 
 FloatArray = NDArray[np.float64]
 
-EXTRA_TAUS_S = (30.0, 100.0, 300.0, 1000.0, 3000.0)
-"""Correlation times (s) tried for the term the residuals ask for."""
-NO_EXTRA = BiasInstability(0.0, 1.0)
-"""The extra term when the rows ask for none."""
+SHORTEST_TAU_S = 30.0
+"""The shortest correlation time (s) tried for the wander the residuals ask for; the
+grid doubles from it up to the rows' time span."""
+NEGLIGIBLE_WEIGHT = 1e-6
+"""Candidates whose likelihood weight is below this are dropped from the average."""
 
 
 @dataclass(frozen=True)
 class AxisFit:
     """One output axis: parameters, their covariance, the whitened chi^2 / dof, and the
-    extra Gauss-Markov term REML found (variance in the rows' units squared, tau in s;
-    variance 0 when the rows need none)."""
+    Gauss-Markov terms of the wander REML found (std in the rows' units, tau in s;
+    empty when the rows need none)."""
 
     estimate: FloatArray
     covariance: FloatArray
     variance_factor: float
-    extra: BiasInstability
+    extra: tuple[BiasInstability, ...]
 
 
 @dataclass(frozen=True)
@@ -74,17 +85,27 @@ def _restricted_deviance(whitened: Whitened) -> float:
     return whitened.log_det + log_det_information + float(residual @ residual)
 
 
-def _extra_term(
+def extra_taus(start_s: FloatArray, end_s: FloatArray) -> list[float]:
+    """The correlation times (s) tried: from ``SHORTEST_TAU_S``, doubling, up to the span."""
+    span = float(np.max(end_s) - np.min(start_s))
+    taus = [SHORTEST_TAU_S]
+    while 2.0 * taus[-1] <= span:
+        taus.append(2.0 * taus[-1])
+    return taus
+
+
+def _extra_terms(
     design: FloatArray,
     observed: FloatArray,
     base: FloatArray,
     start_s: FloatArray,
     end_s: FloatArray,
-) -> BiasInstability:
-    """The Gauss-Markov term (variance, tau) added to ``base`` that REML prefers (or none)."""
-    best = (_restricted_deviance(whiten(design, observed, base)), NO_EXTRA)
+) -> tuple[BiasInstability, ...]:
+    """The wander added to ``base``: REML's variance per tau, averaged by likelihood."""
+    deviances = [_restricted_deviance(whiten(design, observed, base))]
+    candidates = [BiasInstability(0.0, SHORTEST_TAU_S)]
     scale = float(np.median(np.diag(base)))
-    for tau in EXTRA_TAUS_S:
+    for tau in extra_taus(start_s, end_s):
         shape = gauss_markov_covariance(BiasInstability(1.0, tau), start_s, end_s)
 
         def deviance(log_variance: float, shape: FloatArray = shape) -> float:
@@ -95,9 +116,15 @@ def _extra_term(
         found = minimize_scalar(
             deviance, bounds=(low, high), method="bounded", options={"xatol": 0.05}
         )
-        if float(found.fun) < best[0]:
-            best = (float(found.fun), BiasInstability(float(np.sqrt(np.exp(found.x))), tau))
-    return best[1]
+        deviances.append(float(found.fun))
+        candidates.append(BiasInstability(float(np.sqrt(np.exp(found.x))), tau))
+    weights = np.exp(-(np.array(deviances) - min(deviances)) / 2.0)
+    weights /= weights.sum()
+    return tuple(
+        BiasInstability(float(np.sqrt(weight) * term.sigma), term.tau_s)
+        for weight, term in zip(weights, candidates, strict=True)
+        if weight > NEGLIGIBLE_WEIGHT and term.sigma > 0.0
+    )
 
 
 def fit_axis(
@@ -110,15 +137,15 @@ def fit_axis(
     """Fit ``observed = design @ x`` for one axis under ``diag(white_variance) + stated``.
 
     ``span_s`` (the rows' start and end times on one clock, s) lets REML add the
-    Gauss-Markov term the residuals ask for; None keeps the stated covariance.
+    wander the residuals ask for; None keeps the stated covariance.
     """
     n, width = design.shape
     base = np.diag(white_variance) if stated is None else np.diag(white_variance) + stated
-    covariance, extra = base, NO_EXTRA
+    covariance = base
+    extra: tuple[BiasInstability, ...] = ()
     if span_s is not None:
-        extra = _extra_term(design, observed, base, *span_s)
-        if extra.sigma > 0.0:
-            covariance = base + gauss_markov_covariance(extra, *span_s)
+        extra = _extra_terms(design, observed, base, *span_s)
+        covariance = base + instability_covariance(extra, *span_s)
     whitened = whiten(design, observed, covariance)
     estimate = np.asarray(np.linalg.lstsq(whitened.design, whitened.observed, rcond=None)[0], float)
     residual = whitened.observed - whitened.design @ estimate

@@ -31,9 +31,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
-from turncal.service.calibration.gls import NO_EXTRA, whiten
+from turncal.service.calibration.gls import whiten
 from turncal.service.calibration.moments import RateMoments
-from turncal.service.calibration.noise_model import BiasInstability, gauss_markov_covariance
+from turncal.service.calibration.noise_model import BiasInstability, instability_covariance
 from turncal.service.calibration.solver import SolverError, TriadSolution, solve_triad
 
 FloatArray = NDArray[np.float64]
@@ -170,15 +170,15 @@ def solve_samples(
         raise SolverError(f"{len(moments)} moments for {len(reference)} windows")
     try:
         windows_fit = solve_triad(reference, measured, standard_error, time_s, stated, span_s)
-        extra = windows_fit.extra or (NO_EXTRA,) * 3
+        extra = windows_fit.extra or ((),) * 3
     except SolverError:  # the means alone cannot be solved: the samples may still resolve K
-        extra = (NO_EXTRA,) * 3
+        extra = ((),) * 3
     n = len(reference)
     correlated = []
     for axis in range(3):
         covariance = np.zeros((n, n)) if stated is None else stated
-        if span_s is not None and extra[axis].sigma > 0.0:
-            covariance = covariance + gauss_markov_covariance(extra[axis], *span_s)
+        if span_s is not None:
+            covariance = covariance + instability_covariance(extra[axis], *span_s)
         correlated.append(covariance)
     kept = [None if m is None or m.phase_uncertainty_rad() > MAX_PHASE_RAD else m for m in moments]
     rejected = [row for row, m in enumerate(moments) if m is not None and kept[row] is None]
@@ -317,7 +317,7 @@ def _solution(
     moments: Sequence[RateMoments | None],
     time_s: FloatArray | None,
     layout: _Layout,
-    extra: tuple[BiasInstability, ...],
+    extra: tuple[tuple[BiasInstability, ...], ...],
     variance_factor: FloatArray,
 ) -> TriadSolution:
     sigma = np.sqrt(np.diag(covariance))

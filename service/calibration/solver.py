@@ -41,8 +41,8 @@ class TriadSolution:
     axis; sigmas are scaled by ``sqrt(max(1, variance_factor))`` so that they
     stay honest when the scatter exceeds the measured window noise.
     ``bias_drift`` is per second, None when the drift was not modelled.
-    ``extra`` is, per output axis, the bias-instability term the residuals
-    asked for beyond the stated noise (``gls.py``; sigma 0: none).
+    ``extra`` is, per output axis, the Gauss-Markov terms of the wander the
+    residuals asked for beyond the stated noise (``gls.py``; empty: none).
     ``samples_rejected`` are the rows whose samples the samples mode set aside
     (``samples_solver.py``), their means kept.
     """
@@ -56,7 +56,7 @@ class TriadSolution:
     variance_factor: FloatArray
     bias_drift: FloatArray | None = None
     bias_drift_sigma: FloatArray | None = None
-    extra: tuple[BiasInstability, ...] = ()
+    extra: tuple[tuple[BiasInstability, ...], ...] = ()
     samples_rejected: tuple[int, ...] = ()
 
     def apply(self, measured: FloatArray) -> FloatArray:
@@ -155,7 +155,7 @@ def solve_triad(
     X = np.empty((width, 3))
     sigma = np.empty((width, 3))
     variance_factor = np.empty(3)
-    extra: list[BiasInstability] = []
+    extra: list[tuple[BiasInstability, ...]] = []
     for axis in range(3):
         if standard_error is None:  # equal weights, the scatter alone sets the sigmas
             X[:, axis] = np.linalg.lstsq(A, measured[:, axis], rcond=None)[0]

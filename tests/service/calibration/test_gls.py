@@ -97,10 +97,22 @@ def test_white_noise_alone_is_not_made_conservative_by_the_extra_term() -> None:
 
 
 @pytest.mark.parametrize("name", ["accel-24", "paper-accel-72"])
-def test_without_a_stated_instability_the_residuals_keep_k_honest(name: str) -> None:
-    """REML's extra term alone: K stays honest; the bias needs what REML cannot see."""
+def test_without_a_stated_instability_the_residuals_keep_every_sigma_honest(name: str) -> None:
+    """REML's wander alone, averaged over its correlation times: bias and K honest."""
     errors = normalised_errors(name, MEMS, [], seed=3)
-    assert errors[:, 1:].std() < 1.35, errors.std(axis=0)
+    assert 0.7 < errors.std() < 1.3, errors.std(axis=0)
+    assert np.all(errors.std(axis=0) < 1.3), errors.std(axis=0)
+    assert np.abs(errors).max() < 5.0
+
+
+def test_a_wander_slower_than_the_run_needs_the_stated_term() -> None:
+    """A correlation time longer than the plan's span looks like the bias to the residuals:
+    REML alone under-covers the bias, the stated term does not."""
+    slow = [BiasInstability(50 * UG, 2000.0)]
+    alone = normalised_errors("accel-24", slow, [], seed=5)
+    assert alone[:, 0].std() > 2.0, alone.std(axis=0)
+    stated = normalised_errors("accel-24", slow, slow, seed=5)
+    assert 0.7 < stated[:, 0].std() < 1.3, stated.std(axis=0)
 
 
 def test_independent_windows_are_not_honest_under_a_wandering_bias() -> None:

@@ -71,10 +71,11 @@ def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
     assert_honest(errors)
 
 
-def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store) -> None:
-    """A wandering bias ([sim] noise = "mems"), stated by the part: spread 0.7..1.4, none
-    beyond 5 in either mode (tests/service/calibration/test_gls.py shows independent windows
-    are not)."""
+@pytest.mark.parametrize("part", ["SIM-IMU-MEMS", ""], ids=["stated", "reml-only"])
+def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store, part: str) -> None:
+    """A wandering bias ([sim] noise = "mems"), stated by the part or found by REML in the
+    units' own residuals alone: spread 0.7..1.4, none beyond 5 in either mode
+    (tests/service/calibration/test_gls.py shows independent windows are not)."""
     errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
     for run in range(10):
         station = sim_station(2, seed=run + 31)
@@ -82,8 +83,8 @@ def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store) -> None
             update={"sim": station.sim.model_copy(update={"noise": "mems"})}
         )
         serials = [f"{0xC0000000 + 16 * run + slot:08X}" for slot in range(2)]
-        result, truths = calibrate(station, store, serials, QUICK, part="SIM-IMU-MEMS")
-        samples = resolved(store, result, "samples", part="SIM-IMU-MEMS")
+        result, truths = calibrate(station, store, serials, QUICK, part=part)
+        samples = resolved(store, result, "samples", part=part)
         errors["windows"].append(normalised_errors(result, truths))
         errors["samples"].append(normalised_errors(samples, truths))
     assert_honest(errors)

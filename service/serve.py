@@ -22,7 +22,7 @@ import uvicorn
 from fastapi import FastAPI
 
 from turncal.service.api.app import create_app
-from turncal.service.plans.station_file import StationConfig, load_station
+from turncal.service.plans.station_file import ServiceConfig, StationConfig, load_station
 from turncal.service.sim.demo import SimulatorProcess, demo_station
 from turncal.service.sim.simulator import sim_serials
 from turncal.service.station.connections import apply_overrides, build_drivers
@@ -79,7 +79,16 @@ class Service:
 
     def __init__(self, app: FastAPI, host: str = "127.0.0.1", port: int = 8000) -> None:
         self.app = app
-        config = uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on")
+        limits: ServiceConfig = app.state.engine.station.service
+        config = uvicorn.Config(
+            app,
+            host=host,
+            port=port,
+            log_level="warning",
+            lifespan="on",
+            http="h11",  # its size limit covers the request line and headers together
+            h11_max_incomplete_event_size=limits.max_header_bytes,
+        )
         self.server = uvicorn.Server(config)
         self.url = ""
 

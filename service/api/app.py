@@ -13,6 +13,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from turncal.service.api.auth import AuditMiddleware
+from turncal.service.api.limits import EventStreamSlots, RequestLimits
 from turncal.service.api.metrics import HttpMetrics, MetricsMiddleware
 from turncal.service.api.models import Problem
 from turncal.service.api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
@@ -82,6 +83,7 @@ def create_app(engine: RunEngine, web_dir: Path | None = None) -> FastAPI:
     ``web_dir`` is the dashboard's directory (default: the packaged ``web/``).
     The app's lifespan opens the engine and closes it at shutdown;
     ``app.state.interrupted`` holds the runs found interrupted when it opened.
+    Middleware, outermost first: metrics, audit, request limits (the key before the body).
     """
 
     @asynccontextmanager
@@ -100,10 +102,12 @@ def create_app(engine: RunEngine, web_dir: Path | None = None) -> FastAPI:
     )
     app.state.engine = engine
     app.state.interrupted = []
+    app.state.event_streams = EventStreamSlots(engine.station.service.max_event_streams)
     for router in ROUTERS:  # each carries its full paths, the metrics' route templates
         app.include_router(router)
     mount_dashboard(app, WEB_DIR if web_dir is None else web_dir)  # last: it takes any path
     install_problem_handlers(app)
+    app.add_middleware(RequestLimits, store=engine.store, limits=engine.station.service)
     app.add_middleware(AuditMiddleware, store=engine.store)
     app.add_middleware(MetricsMiddleware, metrics=HttpMetrics(engine.registry))
     return app

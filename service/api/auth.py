@@ -1,4 +1,4 @@
-"""Who is calling: bearer API keys, role checks, and the audit of every mutating request."""
+"""Who is calling: role checks of bearer API keys, and the audit of every mutating request."""
 
 from __future__ import annotations
 
@@ -10,14 +10,13 @@ from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from turncal.service.api import EngineDep
+from turncal.service.api.limits import PRINCIPAL, unauthenticated
 from turncal.service.api.problems import ApiProblem
 from turncal.service.store import Store, StoreError
-from turncal.service.store.keys import Principal, Role, authenticate
+from turncal.service.store.keys import Principal, Role
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
-PRINCIPAL = "principal"  # request-state entries the audit reads
-AUDIT_DETAIL = "audit_detail"
+AUDIT_DETAIL = "audit_detail"  # the request-state entry of facts for the audit
 
 bearer = HTTPBearer(auto_error=False, description="An API key from `turncal keys create`.")
 log = logging.getLogger(__name__)
@@ -26,30 +25,17 @@ log = logging.getLogger(__name__)
 def requires(role: Role) -> Callable[..., Principal]:
     """A dependency admitting keys of ``role`` or above: 401 without a valid key, 403 below it.
 
-    It reads the store, so it is a plain function: FastAPI runs it off the event loop.
+    ``RequestLimits`` (``limits.py``) has authenticated the key before the body was
+    read; ``credentials`` is declared so that the OpenAPI document names the scheme.
     """
 
     def check(
         request: Request,
-        engine: EngineDep,
         credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
     ) -> Principal:
-        if credentials is None:
-            raise ApiProblem(
-                401,
-                "unauthenticated",
-                "an API key is required: Authorization: Bearer <key>",
-                {"WWW-Authenticate": "Bearer"},
-            )
-        principal = authenticate(engine.store, credentials.credentials)
+        principal: Principal | None = getattr(request.state, PRINCIPAL, None)
         if principal is None:
-            raise ApiProblem(
-                401,
-                "unauthenticated",
-                "the API key is not valid: malformed, unknown or revoked",
-                {"WWW-Authenticate": 'Bearer error="invalid_token"'},
-            )
-        setattr(request.state, PRINCIPAL, principal)
+            raise unauthenticated(credentials is not None)
         if not principal.allows(role):
             raise ApiProblem(
                 403,

@@ -186,6 +186,22 @@ class SimConfig(_Strict):
     noise: Literal["white", "mems"] = "white"
 
 
+class ServiceConfig(_Strict):
+    """Limits of ``turncal serve`` that keep bad input cheap to refuse.
+
+    ``max_body_bytes`` caps a request body (413 beyond it, counted while it
+    streams in); ``body_timeout_s`` is the longest wait for the next part of a
+    body (408); ``max_event_streams`` the open event streams one key may hold
+    (429 beyond); ``max_header_bytes`` caps the request line and headers
+    together (the server answers 400 beyond it).
+    """
+
+    max_body_bytes: int = Field(default=1_000_000, ge=1024, le=1_000_000_000)
+    body_timeout_s: float = Field(default=10.0, gt=0.0, le=600.0)
+    max_event_streams: int = Field(default=16, ge=1, le=10_000)
+    max_header_bytes: int = Field(default=16_384, ge=1024, le=1_048_576)
+
+
 class StationConfig(_Strict):
     name: str = "station-1"
     site: Site
@@ -195,6 +211,7 @@ class StationConfig(_Strict):
     solver: SolverConfig = SolverConfig()
     folders: FoldersConfig = FoldersConfig()
     sim: SimConfig = SimConfig()
+    service: ServiceConfig = ServiceConfig()
 
     @model_validator(mode="after")
     def _unique_slots(self) -> StationConfig:

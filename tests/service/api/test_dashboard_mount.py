@@ -68,7 +68,10 @@ def test_the_api_keeps_its_routes_keys_and_problems(
     )
     assert client.get("/docs").status_code == 200
     assert "/api/v1/lots" in client.get("/openapi.json").json()["paths"]
-    assert_problem(client.get("/api/v1/no-such-route"), 404)
+    assert_problem(client.get("/api/v1/no-such-route"), 401)  # the key first
+    assert_problem(
+        client.get("/api/v1/no-such-route", headers={"Authorization": f"Bearer {key}"}), 404
+    )
     assert_problem(client.get("/no-such-page.html"), 404)
 
 

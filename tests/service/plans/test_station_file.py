@@ -66,6 +66,10 @@ def test_per_axis_drives_take_their_ids_and_scaling() -> None:
         ),
         ({**MINIMAL, "turntable": {"drive": [{}] * 2}}, "turntable.drive: List should have"),
         (
+            {**MINIMAL, "service": {"max_body_bytes": 10}},
+            "service.max_body_bytes: Input should be greater than or equal to 1024 (got 10)",
+        ),
+        (
             {**MINIMAL, "slot": [{"id": 1, "format": "can-dbc", "url": "u", "can_node": 16}]},
             "slot.0.can_node: Input should be less than or equal to 15 (got 16)",
         ),

@@ -70,6 +70,12 @@ def sim(
     speed: Annotated[float | None, typer.Option(help="Speed-up over real time.")] = None,
     pty: Annotated[bool, typer.Option(help="Serve the turntable on a pty too.")] = False,
     truth: Annotated[Path | None, typer.Option(help="Write the units' truth here on exit.")] = None,
+    lifeline: Annotated[
+        bool,
+        typer.Option(
+            help="Also stop when standard input closes (the parent that started it died)."
+        ),
+    ] = False,
 ) -> None:
     """Serve the simulated bench: ACL turntable and IMUs on TCP, until Ctrl-C.
 
@@ -89,4 +95,4 @@ def sim(
                 err_console.print(f"slot {slot}: {target}  serial {where['serials'][slot]}")
             err_console.print(f"turntable: {where['turntable']}  speed {where['speed']:g}x")
 
-        asyncio.run(serve_simulator(station, pty, ready, truth))
+        asyncio.run(serve_simulator(station, pty, ready, truth, lifeline=lifeline))

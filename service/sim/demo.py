@@ -79,7 +79,11 @@ def demo_station(speed: float, requests: list[SlotRequest]) -> str:
 
 
 class SimulatorProcess:
-    """``turncal sim`` as a child process; ``where`` is what it printed first."""
+    """``turncal sim`` as a child process; ``where`` is what it printed first.
+
+    The child's standard input is a pipe this process holds open (``--lifeline``):
+    when this process dies, however it dies, the child sees the pipe close and stops.
+    """
 
     def __init__(self, station_file: Path, truth_file: Path) -> None:
         command = [
@@ -89,10 +93,14 @@ class SimulatorProcess:
             "sim",
             "--config",
             str(station_file),
+            "--lifeline",
         ]
         self.truth_file = truth_file
         self.process = subprocess.Popen(
-            [*command, "--truth", str(truth_file)], stdout=subprocess.PIPE, text=True
+            [*command, "--truth", str(truth_file)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
         )
         assert self.process.stdout is not None
         ready, _, _ = select.select([self.process.stdout], [], [], STARTUP_TIMEOUT_S)
@@ -112,6 +120,9 @@ class SimulatorProcess:
         except subprocess.TimeoutExpired:
             self.process.kill()
             raise RunError("the simulator did not stop within its timeout") from None
+        finally:
+            if self.process.stdin is not None:
+                self.process.stdin.close()
         record: dict[str, Any] = json.loads(self.truth_file.read_text(encoding="utf-8"))
         return record
 

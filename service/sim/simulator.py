@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import signal
+import sys
 import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -102,14 +104,32 @@ def truth_json(bench: SimBench) -> dict[str, Any]:
     return {str(slot): bench.unit_truth(slot).to_json() for slot in bench.slots}
 
 
+def watch_lifeline(loop: asyncio.AbstractEventLoop, stop: asyncio.Event) -> None:
+    """Set ``stop`` when standard input reaches its end (what it carries is discarded)."""
+    descriptor = sys.stdin.fileno()
+
+    def readable() -> None:
+        if not os.read(descriptor, 4096):
+            loop.remove_reader(descriptor)
+            stop.set()
+
+    loop.add_reader(descriptor, readable)
+
+
 async def serve_simulator(
     station: StationConfig,
     ptys: bool,
     ready: Callable[[dict[str, Any]], None],
     truth_path: Path | None = None,
     stop: asyncio.Event | None = None,
+    lifeline: bool = False,
 ) -> None:
-    """Serve until SIGINT/SIGTERM (or ``stop``); then write the truth file if asked."""
+    """Serve until SIGINT/SIGTERM (or ``stop``); then write the truth file if asked.
+
+    ``lifeline``: also stop when standard input reaches its end. A parent that
+    keeps the write end of a pipe open there is dead when it closes, however it
+    died (SIGKILL included), since the kernel closes a dead process's files.
+    """
     if not station.slot:
         raise StationConfigError("the station has no [[slot]]: nothing to simulate")
     plan = _plan(station)
@@ -133,6 +153,8 @@ async def serve_simulator(
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, stop.set)
+    if lifeline:
+        watch_lifeline(loop, stop)
     pty = urls.get("turntable_pty")
     try:
         ready(

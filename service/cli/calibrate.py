@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from turncal.service.calibration.records import SOLVER_MODES
+from turncal.service.calibration.records import SOLVER_MODES, SolverMode
 from turncal.service.cli.common import (
     FAILED,
     ConfigOption,
@@ -43,9 +43,17 @@ from turncal.service.plans.station_file import StationConfig, default_sim_statio
 from turncal.service.plans.targets import PAPER_PLANS, compare
 from turncal.service.sim.demo import run_demo
 from turncal.service.station.connections import apply_overrides, build_drivers
-from turncal.service.station.runner import RunContext, execute_run, recorded_station, solve_run
+from turncal.service.station.resume import resume_run
+from turncal.service.station.runner import (
+    RunContext,
+    RunResult,
+    execute_run,
+    recorded_station,
+    solve_run,
+)
 from turncal.service.station.sequencer import RunHooks
 from turncal.service.station.simulated_bench import bench_truths
+from turncal.service.store.lifecycle import allowed
 from turncal.service.store.runs import SlotRequest
 
 profile_app = typer.Typer(help="Motion profiles.", no_args_is_help=True)
@@ -108,9 +116,11 @@ def simulated_station(slots: int, speed: float | None) -> StationConfig:
 
 def run(
     profile: Annotated[
-        list[str], typer.Option("--profile", help="Profile name or YAML file (repeatable).")
-    ],
-    serial: Annotated[list[str], typer.Option("--serial", help="SLOT=SERIAL (repeatable).")],
+        list[str] | None, typer.Option("--profile", help="Profile name or YAML file (repeatable).")
+    ] = None,
+    serial: Annotated[
+        list[str] | None, typer.Option("--serial", help="SLOT=SERIAL (repeatable).")
+    ] = None,
     config: ConfigOption = None,
     sim: Annotated[
         bool, typer.Option("--sim", help="Run on the in-process simulated bench.")
@@ -125,36 +135,104 @@ def run(
         str, typer.Option(help="Part number of the units (judged against its limits file).")
     ] = "",
     mode: ModeOption = None,
+    resume: Annotated[
+        int | None,
+        typer.Option(
+            metavar="RUN_ID",
+            help="Continue a failed or interrupted run after its last committed window, "
+            "with the profiles and units it recorded (no --profile, --serial, --lot, --part).",
+        ),
+    ] = None,
     json_out: JsonOption = None,
     db: DbOption = None,
 ) -> None:
     """Calibrate the units in the given slots, on the station's table and IMUs."""
     out = results_console(json_out)
     with exit_codes():
-        serials = parse_serials(serial)
-        chosen = station_file(config, sim, speed, bool(turntable or imu))
         check_json_target(json_out)
-        if chosen is None:
-            station = simulated_station(max(serials), speed)
+        if resume is not None:
+            if profile or serial or lot or part:
+                raise UsageError(
+                    f"--resume {resume} continues the run with its recorded profiles and "
+                    "units: give no --profile, --serial, --lot or --part"
+                )
+            chosen = station_file(config, sim, speed, bool(turntable or imu))
+            result, serials, truths = continue_run(resume, chosen, speed, turntable, imu, mode, db)
         else:
-            station = apply_overrides(load_station(chosen), turntable, imu or [])
-        station = station.with_solver_mode(mode)
-        search = SearchPath.of(station)
-        # an unknown or invalid part file is refused before anything moves, and so is a
-        # plan whose predicted sigmas the part's limits would fail
-        limits = search.part(part) if part else None
-        plan = accept_plan([load_profile(name, search) for name in profile], station, limits)
-        requests = [SlotRequest(slot, s, lot, part) for slot, s in sorted(serials.items())]
-        drivers = build_drivers(station, serials)
-        with opened_store(db) as (store, raw_dir), progress_bar() as progress:
-            context = RunContext(station, drivers, store, raw_dir, search.part if part else None)
-            hooks = RunHooks(progress=progress_printer(progress))
-            result = asyncio.run(execute_run(context, requests, plan, hooks))
-            bench = drivers.bench
-            truths = None if bench is None else bench_truths(bench, store, result.run_id)
+            if not profile or not serial:
+                raise UsageError("give --profile and --serial (or --resume RUN_ID)")
+            serials = parse_serials(serial)
+            chosen = station_file(config, sim, speed, bool(turntable or imu))
+            station = chosen_station(chosen, max(serials), speed, turntable, imu).with_solver_mode(
+                mode
+            )
+            search = SearchPath.of(station)
+            # an unknown or invalid part file is refused before anything moves, and so is a
+            # plan whose predicted sigmas the part's limits would fail
+            limits = search.part(part) if part else None
+            plan = accept_plan([load_profile(name, search) for name in profile], station, limits)
+            requests = [SlotRequest(slot, s, lot, part) for slot, s in sorted(serials.items())]
+            drivers = build_drivers(station, serials)
+            with opened_store(db) as (store, raw_dir), progress_bar() as progress:
+                context = RunContext(
+                    station, drivers, store, raw_dir, search.part if part else None
+                )
+                hooks = RunHooks(progress=progress_printer(progress))
+                result = asyncio.run(execute_run(context, requests, plan, hooks))
+                bench = drivers.bench
+                truths = None if bench is None else bench_truths(bench, store, result.run_id)
         print_units(out, result, truths)
         write_json(json_out, result_json(result, serials, truths))
         raise typer.Exit(run_exit_code(result))
+
+
+def chosen_station(
+    chosen: Path | None,
+    slots: int,
+    speed: float | None,
+    turntable: str | None,
+    imu: list[str] | None,
+) -> StationConfig:
+    """The station file with its overrides, or the in-process simulated bench (None)."""
+    if chosen is None:
+        return simulated_station(slots, speed)
+    return apply_overrides(load_station(chosen), turntable, imu or [])
+
+
+def continue_run(
+    run_id: int,
+    chosen: Path | None,
+    speed: float | None,
+    turntable: str | None,
+    imu: list[str] | None,
+    mode: SolverMode | None,
+    db: str | None,
+) -> tuple[RunResult, dict[int, str], dict[int, dict[str, float]] | None]:
+    """``turncal run --resume``: the stored run continued on this station (in the solver mode
+    it recorded unless ``mode`` says otherwise)."""
+    with opened_store(db, existing=True) as (store, raw_dir):
+        record = store.run(run_id)
+        if not allowed(record.status, "queued"):
+            raise UsageError(
+                f"run {run_id} is {record.status}: only a failed or interrupted run can be resumed"
+            )
+        serials = {slot.slot: slot.serial for slot in record.slots}
+        station = chosen_station(chosen, max(serials), speed, turntable, imu)
+        station = station.with_solver_mode(mode or recorded_station(record).solver.mode)
+        if station.name != record.station:
+            raise UsageError(
+                f"run {run_id} ran on station {record.station!r}; this station file is "
+                f"{station.name!r}"
+            )
+        search = SearchPath.of(station)
+        drivers = build_drivers(station, serials)
+        context = RunContext(station, drivers, store, raw_dir, search.part if record.part else None)
+        with progress_bar() as progress:
+            hooks = RunHooks(progress=progress_printer(progress))
+            result = asyncio.run(resume_run(context, run_id, search, hooks))
+        bench = drivers.bench
+        truths = None if bench is None else bench_truths(bench, store, run_id)
+    return result, serials, truths
 
 
 def solve(run_id: int, mode: ModeOption = None, db: DbOption = None) -> None:

@@ -44,6 +44,7 @@ from turncal.service.station.requests import (
     check_slots,
     load_profiles,
 )
+from turncal.service.station.resume import recorded_profiles, reopen_run
 from turncal.service.station.run_view import LiveRun, RunView, run_view
 from turncal.service.station.runner import RunContext, RunError, carry_out_run, queue_run
 from turncal.service.station.sequencer import Progress, RunControl, RunHooks
@@ -187,7 +188,8 @@ class RunEngine:
         return self.describe_run(run_id)
 
     async def resume(self, run_id: int, actor: str) -> RunView:
-        """Continue a paused run, or an interrupted one after its last committed window."""
+        """Continue a paused run, or a failed or interrupted one after its last committed
+        window (``resume.py``)."""
         run = self._run(run_id)
         live = self._live
         if run.status in ("paused", "pausing") and live is not None and live.run_id == run_id:
@@ -201,8 +203,7 @@ class RunEngine:
         async with self._start_lock:
             self._refuse_if_busy()
             plan = self._resumable_plan(run)
-            skip = self._committed_steps(run_id)
-            self._recorder(run_id).state("queued", f"resumed by {actor}")
+            skip = reopen_run(self.store, run_id, self._recorder(run_id), actor)
             self._launch(run_id, plan, skip_steps=skip)
         return self.describe_run(run_id)
 
@@ -389,8 +390,8 @@ class RunEngine:
     def _total_steps(self, run: RunRecord) -> int | None:
         if run.id not in self._steps_of_run:
             try:
-                profiles = self._recorded_profiles(run)
-            except EngineError:
+                profiles = recorded_profiles(run, self.search)
+            except RunError:
                 return None
             self._steps_of_run[run.id] = sum(len(p.steps) for p in profiles)
         return self._steps_of_run[run.id]
@@ -422,23 +423,13 @@ class RunEngine:
         if busy is not None:
             raise TableBusy(busy.id, busy.status)
 
-    def _recorded_profiles(self, run: RunRecord) -> list[Any]:
-        """The run's profiles as it recorded them; refused if a file changed since."""
+    def _resumable_plan(self, run: RunRecord) -> CheckedPlan:
         if run.request is None:
             raise InvalidState(run.id, run.status, "resume (it was not started by the service)")
-        profiles = load_profiles(self.search, run.request.profiles)
-        if [p.hash for p in profiles] != [p.hash for p in run.profiles]:
-            raise InvalidState(run.id, run.status, "resume (its profiles changed since it started)")
-        return profiles
-
-    def _resumable_plan(self, run: RunRecord) -> CheckedPlan:
         try:
-            return accept_plan(self._recorded_profiles(run), self.station)
-        except PlanRefused as error:
+            return accept_plan(recorded_profiles(run, self.search), self.station)
+        except (RunError, PlanRefused) as error:
             raise InvalidState(run.id, run.status, f"resume ({error})") from None
-
-    def _committed_steps(self, run_id: int) -> int:
-        return len({w.sequence for w in self.store.windows(run_id)})
 
 
 def _text(error: BaseException) -> str:

@@ -46,6 +46,9 @@ class RunError(RuntimeError):
     """A run could not start or did not complete; the message says why."""
 
 
+RUN_FAILED = "run failed: "
+"""How the reason of a slot failed with its run begins (resuming the run revives it)."""
+
 PartLookup = Callable[[str], PartLimits]
 """The limits file of a part number: its pass/fail limits and the noise its datasheet states."""
 
@@ -115,15 +118,34 @@ async def execute_run(
     Setting ``control.abort`` stops the run at the next poll; the table is
     brought to a safe stop and the run is marked aborted, its windows kept.
     """
-    started = time.monotonic()
-    station, store, drivers = context.station, context.store, context.drivers
-    busy = store.running_run(station.name)
-    if busy is not None:
-        raise RunError(f"table busy: run {busy.id} is {busy.status} on {station.name}")
+    refuse_if_busy(context)
     run_id = queue_run(context, requests, plan)
+    return await run_on_links(context, run_id, plan, hooks, control)
+
+
+def refuse_if_busy(context: RunContext) -> None:
+    """RunError when another run holds the station's table."""
+    busy = context.store.running_run(context.station.name)
+    if busy is not None:
+        raise RunError(f"table busy: run {busy.id} is {busy.status} on {context.station.name}")
+
+
+async def run_on_links(
+    context: RunContext,
+    run_id: int,
+    plan: CheckedPlan,
+    hooks: RunHooks | None = None,
+    control: RunControl | None = None,
+    skip_steps: int = 0,
+) -> RunResult:
+    """Connect the table and the IMUs of the run's live slots, carry the queued run out
+    (its first ``skip_steps`` steps taken as done), close the links."""
+    started = time.monotonic()
+    store, drivers = context.store, context.drivers
     recorder = RunRecorder(store, run_id)
-    requested = [drivers.imus[r.slot] for r in requests if r.slot in drivers.imus]
-    links: list[Imu | Turntable] = [drivers.turntable, *requested]
+    live = [s.slot for s in store.run(run_id).slots if s.status != "failed"]
+    links: list[Imu | Turntable] = [drivers.turntable]
+    links += [drivers.imus[slot] for slot in live if slot in drivers.imus]
     try:
         try:
             for link in links:
@@ -131,9 +153,11 @@ async def execute_run(
         except Exception as error:
             recorder.state("failed", f"{type(error).__name__}: {error}")
             raise RunError(f"run {run_id} failed: {error}") from error
-        result = await carry_out_run(context, run_id, plan, hooks, control, recorder)
+        result = await carry_out_run(
+            context, run_id, plan, hooks, control, recorder, skip_steps=skip_steps
+        )
     finally:
-        await close_links(links, station.turntable.timeout_s)
+        await close_links(links, context.station.turntable.timeout_s)
     result.wall_s = time.monotonic() - started
     return result
 
@@ -205,7 +229,7 @@ async def carry_out_run(
         reason = str(error) if isinstance(error, RunError) else f"{type(error).__name__}: {error}"
         if sequencer is not None and sequencer.safe_stop_failure:
             reason += f"; {sequencer.safe_stop_failure}"
-        _end_slots(recorder, sequencer, f"run failed: {reason}")
+        _end_slots(recorder, sequencer, RUN_FAILED + reason)
         recorder.state("failed", reason)
         raise RunError(f"run {run_id} failed: {reason}") from error
     finally:

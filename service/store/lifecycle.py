@@ -9,7 +9,8 @@ section 7.
        |         |-> pausing -> paused -> running (resumed)
        |         |      \\-> running (pause cancelled)
        |         \\-> aborting -> aborted
-       \\-> any active state -> failed | aborted | interrupted -> queued (resumed)
+       \\-> any active state -> failed | aborted | interrupted
+                                   failed | interrupted -> queued (resumed)
 
 A run can still complete or fail while a pause or an abort is on its way to
 the next checkpoint, so those moves are in the table too.
@@ -51,7 +52,7 @@ TRANSITIONS: Mapping[RunStatus, frozenset[RunStatus]] = {
     "aborting": _moves("completed", *_ENDINGS),
     "aborted": _moves(),
     "completed": _moves(),
-    "failed": _moves(),
+    "failed": _moves("queued"),
     "interrupted": _moves("queued"),
 }
 """For each state, the states a run may move to from it."""
@@ -60,7 +61,7 @@ ACTIVE_STATUSES: tuple[RunStatus, ...] = ("queued", "running", "pausing", "pause
 """States in which a run holds (or is about to hold) the table."""
 
 TERMINAL_STATUSES: tuple[RunStatus, ...] = ("aborted", "completed", "failed", "interrupted")
-"""States in which a run holds nothing; only an interrupted run can leave its state."""
+"""States in which a run holds nothing; a failed or an interrupted run can be resumed."""
 
 
 class TransitionRefused(Exception):

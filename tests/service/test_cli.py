@@ -19,8 +19,10 @@ from tests.support.store import PROFILES, calibration
 from turncal.service.cli import app
 from turncal.service.cli.output import result_json, run_exit_code
 from turncal.service.plans.search_path import shipped_folder
+from turncal.service.sim.demo import SimulatorProcess
 from turncal.service.station.raw_file import read_raw
 from turncal.service.station.runner import RunResult
+from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
 
@@ -197,6 +199,8 @@ def test_turncal_config_is_the_station_of_profile_check(
             "not with --sim",
         ),
         (["run", *QUICK_PLAN, "--serial", "one=X", "--sim"], "expected SLOT=SERIAL"),
+        (["run", "--sim", "--serial", "1=X"], "give --profile and --serial (or --resume RUN_ID)"),
+        (["run", "--resume", "1", *QUICK_PLAN, "--sim"], "give no --profile, --serial"),
     ],
 )
 def test_run_and_serve_refuse_a_missing_or_doubled_bench(
@@ -266,6 +270,42 @@ def test_a_table_that_does_not_answer_is_a_runtime_fault(tmp_path: Path) -> None
     with Store.open(db) as store:
         (run,) = store.runs()
     assert run.status == "failed"
+
+
+@pytest.mark.system
+def test_a_run_failed_on_an_absent_table_resumes_once_it_answers(tmp_path: Path) -> None:
+    """``turncal run`` with no table there fails (exit 3); once ``turncal sim`` serves the
+    station's ports, ``turncal run --resume`` completes it within 4 sigma. A completed run
+    cannot be resumed."""
+    table_port, imu_port = closed_port(), closed_port()
+    wired = STATION.replace(
+        'driver = "sim"', f'driver = "acl"\nurl = "socket://127.0.0.1:{table_port}"'
+    ).replace(
+        'format = "sim"',
+        f'format = "xsens"\nurl = "socket://127.0.0.1:{imu_port}"\nsim_serial = "0388A1F2"',
+    )
+    station = station_file(tmp_path, wired)
+    db = str(tmp_path / "db.sqlite")
+    common = ["--config", str(station), "--db", db]
+    failed = runner.invoke(app, ["run", *QUICK_PLAN, "--serial", "1=0388A1F2", *common])
+    assert failed.exit_code == 3, failed.output
+    simulator = SimulatorProcess(station, tmp_path / "truth.json")
+    try:
+        resumed = runner.invoke(app, ["run", "--resume", "1", *common, "--json", "-"])
+    finally:
+        truth = simulator.stop()
+    assert resumed.exit_code == 0, resumed.output
+    assert json.loads(resumed.stdout)["run_id"] == 1
+    with Store.open(db) as store:
+        run = store.run(1)
+        assert run.status == "completed"
+        truths = file_truths(truth, store, 1)
+        record = store.calibration("0388A1F2")
+    errors = [(v.estimate - truths[1][name]) / v.sigma for name, v in record.params.items()]
+    assert len(errors) == 24 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)
+    again = runner.invoke(app, ["run", "--resume", "1", *common])
+    assert again.exit_code == 2
+    assert "only a failed or interrupted run can be resumed" in one_error_line(again)
 
 
 @pytest.mark.system

@@ -122,7 +122,7 @@ async def pause_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) 
 
 @router.post("/runs/{run_id}/resume", response_model=RunView, responses=COMMAND_RESPONSES)
 async def resume_run(run_id: RunId, engine: EngineDep, principal: TechnicianKey) -> RunView:
-    """Continue a paused or interrupted run from its last committed window."""
+    """Continue a paused run, or a failed or interrupted one after its last committed window."""
     return await engine.resume(run_id, principal.name)
 
 

@@ -505,6 +505,39 @@ def test_a_run_stopped_with_the_service_resumes_after_its_committed_windows(
     assert_agrees(store.history(UNIT[1])[0], reference)
 
 
+def test_a_run_failed_on_an_interlock_resumes_once_it_is_cleared(
+    store: Store, tmp_path: Path, reference: CalibrationRecord
+) -> None:
+    """The interlock string opens mid-run (a door): the run fails and the table stops. With
+    its cause removed the failed run is resumed (the API's resume), after its committed
+    windows. Resumed before its cause is gone, it fails again and commits nothing."""
+    committed = 3
+
+    async def body() -> tuple[int, list[Any]]:
+        async with opened_engine(store, tmp_path, UNIT) as engine, engine.subscribe() as events:
+            bench = engine.drivers.bench
+            assert bench is not None
+            view, _ = await engine.start_run(request(UNIT), ACTOR)
+            await next_event(events, window_of(committed - 1))
+            bench.open_interlock_fault()
+            ended = await until_ended(engine, view.id)
+            assert ended.status == "failed", ended
+            assert ended.slots[0].status == "failed"
+            before = store.windows(view.id)
+            await engine.resume(view.id, ACTOR)  # its cause is still there: it fails again
+            assert (await until_ended(engine, view.id)).status == "failed"
+            assert store.windows(view.id) == before
+            bench.clear_interlock_fault()
+            await engine.resume(view.id, ACTOR)
+            assert (await until_ended(engine, view.id)).status == "completed"
+            return view.id, before
+
+    run_id, before = asyncio.run(body())
+    assert committed <= len(before) < STEPS
+    assert_resumed_after_committed(store, run_id, before)
+    assert_agrees(store.history(UNIT[1])[0], reference)
+
+
 def crash_after_window(store_path: str, folder: str, sequence: int) -> None:
     """In a child process: start a run and die once window ``sequence`` is committed, as a
     killed process does (nothing closed, no clean-up code run)."""

@@ -9,11 +9,13 @@ import pytest
 from turncal.drivers.sim import SimBench
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.servers import ImuFormat, ServerUrls, SimServers
+from turncal.service.calibration.records import WindowRecord
 from turncal.service.plans.acceptance import accept_plan
-from turncal.service.plans.search_path import load_profile
+from turncal.service.plans.search_path import SearchPath, load_profile
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers
+from turncal.service.station.resume import resume_run
 from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
 from turncal.service.station.sequencer import Progress, RunHooks
 from turncal.service.station.simulated_bench import bench_truths, build_bench
@@ -103,3 +105,55 @@ def test_dropped_table_link_stops_the_run_and_the_table_is_stopped_on_return(
     # :M:O ALL then :I:O on the returned link: every axis to rest, interlock open.
     after = [(c.name, c.args) for c in bench.commands if c.sim_time_s > dropped[0]]
     assert after[-2:] == [("run_at", (0.0, 0.0, 0.0)), ("open_interlock", ())], after
+
+
+def test_a_run_failed_on_a_dropped_link_resumes_to_an_honest_calibration(store: Store) -> None:
+    """The link comes back after 2 s; the failed run is resumed after its committed windows
+    (``turncal run --resume``'s path): they are unchanged, and every unit within 4 sigma."""
+    bench = build_bench(station(SPEED), SERIALS)
+    faults = Faults()
+    dropped: list[int] = []
+
+    def react(progress: Progress) -> None:
+        if progress.step == 5 and progress.phase == "recording" and not dropped:
+            dropped.append(progress.step)
+            faults.drop_table_link = True
+            asyncio.get_running_loop().call_later(2.0, setattr, faults, "drop_table_link", False)
+
+    async def go() -> tuple[list[WindowRecord], RunResult]:
+        servers = SimServers(bench, faults, formats=FORMATS)
+        urls = await servers.start()
+        config = station(SPEED, urls)
+        profiles = [load_profile("accel-24"), load_profile("gyro-quick")]
+        context = RunContext(config, build_drivers(config, SERIALS), store)
+        try:
+            with pytest.raises(RunError, match="failed"):
+                await execute_run(
+                    context,
+                    [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()],
+                    accept_plan(profiles, config),
+                    RunHooks(progress=react),
+                )
+            (run,) = store.runs()
+            assert run.status == "failed"
+            assert all(slot.status == "failed" for slot in run.slots)
+            before = store.windows(run.id)
+            await asyncio.sleep(2.5)  # the link is back
+            resumed = await resume_run(context, run.id, SearchPath.of(config))
+            return before, resumed
+        finally:
+            await servers.stop()
+
+    before, result = asyncio.run(go())
+    after = store.windows(result.run_id)
+    assert after[: len(before)] == before  # nothing lost, nothing rewritten
+    assert len(after) == 2 * (24 + 6)
+    states = [e["data"]["status"] for e in store.events(result.run_id) if e["kind"] == "state"]
+    assert states == ["running", "failed", "queued", "running", "completed"]
+    truths = bench_truths(bench, store, result.run_id)
+    errors = [
+        (value.estimate - truths[slot][name]) / value.sigma
+        for slot, record in result.calibrations.items()
+        for name, value in record.params.items()
+    ]
+    assert len(errors) == 48 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)

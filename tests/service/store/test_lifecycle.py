@@ -22,9 +22,9 @@ def test_every_state_is_in_the_table_and_is_active_or_terminal() -> None:
     assert not set(ACTIVE_STATUSES) & set(TERMINAL_STATUSES)
 
 
-def test_only_an_interrupted_run_leaves_a_terminal_state_and_only_to_be_queued() -> None:
+def test_only_failed_or_interrupted_runs_leave_a_terminal_state_and_only_to_be_queued() -> None:
     for state in TERMINAL_STATUSES:
-        expected = {"queued"} if state == "interrupted" else set()
+        expected = {"queued"} if state in ("failed", "interrupted") else set()
         assert set(TRANSITIONS[state]) == expected, state
 
 
@@ -42,6 +42,7 @@ def test_the_paths_of_a_run() -> None:
         ["queued", "running", "pausing", "running"],
         ["queued", "running", "aborting", "aborted"],
         ["queued", "running", "interrupted", "queued", "running", "completed"],
+        ["queued", "running", "failed", "queued", "running", "completed"],
     ]
     for path in paths:
         for current, target in itertools.pairwise(path):

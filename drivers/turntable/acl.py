@@ -21,6 +21,7 @@ from turncal.drivers.turntable.base import (
     AxesReading,
     AxisMode,
     CommandRejected,
+    LinkLost,
     TableStatus,
     TurntableError,
     TurntableTimeout,
@@ -211,9 +212,9 @@ class AclTurntable:
         first one's TCP acknowledgement (Nagle), about 40 ms per set command.
         """
         if self._lost is not None:
-            raise TurntableError(f"link lost: {self._lost}")
+            raise LinkLost(f"link lost: {self._lost}")
         if not self._link.is_open:
-            raise TurntableError(f"{self.url}: not connected")
+            raise LinkLost(f"{self.url}: not connected")
         data = query if after is None else f"{after}\n{query}"
         buffer = b""
         try:
@@ -234,7 +235,7 @@ class AclTurntable:
         text = buffer.split(b"\n", 1)[0].decode("ascii", "replace").strip()
         return _Reply(text, sent, arrived)
 
-    def _lose(self, error: LinkError) -> TurntableError:
+    def _lose(self, error: LinkError) -> LinkLost:
         """Remember that the link is gone: every later exchange fails at once."""
         self._lost = str(error)
-        return TurntableError(f"link lost: {error}")
+        return LinkLost(f"link lost: {error}")

@@ -24,6 +24,10 @@ class TurntableTimeout(TurntableError):
     """The table did not answer, or did not finish a motion, within its timeout."""
 
 
+class LinkLost(TurntableError):
+    """The link to the table closed or failed; reconnecting may bring it back."""
+
+
 class InterlockFault(TurntableError):
     """The interlock string is open or faulted: the table cannot move."""
 

@@ -43,6 +43,7 @@ from turncal.drivers.turntable.base import (
     AxisMode,
     CommandRejected,
     DriveFault,
+    LinkLost,
     TableStatus,
     TurntableError,
     TurntableTimeout,
@@ -488,4 +489,6 @@ class AzModbusTurntable:
         text = f"{AXES[axis]} axis (AZ drive {drive.device_id}): {error}"
         if isinstance(error, ModbusTimeout):
             return TurntableTimeout(text)
-        return TurntableError(text)
+        if isinstance(error, ModbusExceptionResponse):  # the drive answered: it refuses
+            return TurntableError(text)
+        return LinkLost(text)

@@ -92,6 +92,8 @@ class TurntableConfig(_Strict):
     ``url``: ``modbus-az`` takes ``tcp://HOST:PORT`` for Modbus TCP, or a serial
     port / pyserial URL for Modbus RTU; ``canopen-402`` takes a CAN bus URL
     (``socketcand://HOST:PORT/CHANNEL``, ``socketcan://can0``, ``slcan://DEVICE``).
+    ``link_grace_s``: how long a run waits for a table link that stalled or dropped
+    to come back (reconnecting) before it fails; the window it cut is taken again.
     """
 
     driver: Literal["acl", "modbus-az", "canopen-402", "sim"] = "sim"
@@ -106,6 +108,7 @@ class TurntableConfig(_Strict):
     limits: TableLimits = TableLimits()
     timeout_s: float = Field(default=2.0, gt=0.0)
     safe_stop_retry_s: float = Field(default=10.0, ge=0.0)
+    link_grace_s: float = Field(default=10.0, ge=0.0, le=600.0)
     poll_interval_s: float = Field(default=0.01, gt=0.0, le=1.0)
 
     @model_validator(mode="after")

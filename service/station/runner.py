@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -181,7 +182,7 @@ async def carry_out_run(
     station, store = context.station, context.store
     recorder = recorder or RunRecorder(store, run_id)
     control = control or RunControl()
-    hooks = hooks or RunHooks()
+    hooks = journaled_table_link(hooks or RunHooks(), recorder)
     run = store.run(run_id)
     requests = [
         SlotRequest(slot.slot, slot.serial, slot.lot, slot.part)
@@ -206,6 +207,7 @@ async def carry_out_run(
             timeouts=Timeouts(
                 command_s=station.turntable.timeout_s,
                 safe_stop_retry_s=station.turntable.safe_stop_retry_s,
+                link_grace_s=station.turntable.link_grace_s,
             ),
             raw=raw,
             hooks=hooks,
@@ -295,6 +297,18 @@ async def _ready_slots(
         kinematics = slot_kinematics(station, request.slot)
         setups.append(SlotSetup(request.slot, request.serial, imu, rate_hz, kinematics))
     return setups
+
+
+def journaled_table_link(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:
+    """``hooks`` that also journal each table-link fault ridden through as a run event."""
+    given = hooks.table_link
+
+    def table_link(fault: str, down_s: float) -> None:
+        recorder.event("table-link", {"fault": fault, "down_s": round(down_s, 3)})
+        if given is not None:
+            given(fault, down_s)
+
+    return dataclasses.replace(hooks, table_link=table_link)
 
 
 def _end_slots(recorder: RunRecorder, sequencer: Sequencer | None, reason: str) -> None:

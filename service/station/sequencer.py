@@ -4,6 +4,14 @@ Every completed window is a checkpoint: it is committed to the store before
 the next step starts. A pause is taken at the next checkpoint, with the table
 brought to rest; abort and every fault end in a safe stop of the table.
 Settle and dwell are counted on each IMU's own sample clock.
+
+A transient fault of the table link (no reply in time, the connection lost)
+is ridden through: the link is reconnected within ``link_grace_s`` while the
+table goes on with its own motion, the step's motion is commanded again (every
+command is absolute, so repeating it is harmless) and its window is taken
+again. A fault that is not transient (the interlock, a drive alarm, a refused
+command), a link down beyond the grace period, or more than
+``RECOVERIES_PER_STEP`` recoveries in one step end the run in a safe stop.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from turncal.drivers.imu import Imu, ImuError, ImuTimeout
 from turncal.drivers.turntable import (
     AxesReading,
     InterlockFault,
+    LinkLost,
     TableStatus,
     Turntable,
     TurntableError,
@@ -40,9 +49,18 @@ from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.streams import SlotStream
 from turncal.service.store import Store
 
+TRANSIENT_TABLE_FAULTS: tuple[type[TurntableError], ...] = (TurntableTimeout, LinkLost)
+"""Table faults a run rides through by reconnecting (see the module docstring)."""
+RECOVERIES_PER_STEP = 3
+"""Recoveries of the table link one step may use before the run fails."""
+
 
 class RunAborted(Exception):
     """The operator asked to abort; the table was brought to a safe stop."""
+
+
+class MotionIncomplete(TurntableError):
+    """The table answered, but its motion did not complete in the time the plan allows."""
 
 
 @dataclass
@@ -62,8 +80,9 @@ class RunControl:
 @dataclass
 class RunHooks:
     """Callbacks a run reports through: progress, committed windows, table readings,
-    the moments a pause is taken and left, and each IMU link's state as the run
-    identifies it (``link(slot, None)`` when it answers, else the reason)."""
+    the moments a pause is taken and left, each IMU link's state as the run
+    identifies it (``link(slot, None)`` when it answers, else the reason), and each
+    table-link fault ridden through (``table_link(fault, down_s)``)."""
 
     progress: Callable[[Progress], None] | None = None
     windows: Callable[[Sequence[WindowRecord]], None] | None = None
@@ -72,6 +91,7 @@ class RunHooks:
     paused: Callable[[], None] | None = None
     resumed: Callable[[], None] | None = None
     link: Callable[[int, str | None], None] | None = None
+    table_link: Callable[[str, float], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -105,6 +125,7 @@ class Timeouts:
     motion_margin_s: float = 30.0
     window_margin_s: float = 30.0
     safe_stop_retry_s: float = 10.0
+    link_grace_s: float = 10.0
 
 
 @dataclass
@@ -115,6 +136,7 @@ class RunStats:
     samples: int = 0
     windows: int = 0
     retried_windows: int = 0
+    link_recoveries: int = 0
     started_host_s: float = field(default_factory=time.monotonic)
 
 
@@ -193,7 +215,7 @@ class Sequencer:
             if status.profiles_complete:
                 return
             if time.monotonic() > deadline:
-                raise TurntableTimeout(f"motion not complete within {timeout_s:.1f} s")
+                raise MotionIncomplete(f"motion not complete within {timeout_s:.1f} s")
             await asyncio.sleep(self.poll_interval_s)
 
     async def _record(self, step: Step, progress: Progress) -> dict[int, WindowRecord]:
@@ -276,25 +298,20 @@ class Sequencer:
         return record
 
     async def _step(self, step: Step, progress: Progress, motion_timeout_s: float) -> None:
-        self._progress(Progress(progress.profile, progress.step, progress.steps, "moving", 0.0))
-        if isinstance(step, StaticStep):
-            await self.table.move_to(step.angles_deg)
-            await self._wait_motion(motion_timeout_s)
-        else:
-            await self.table.run_at((0.0, 0.0, 0.0))
-            await self._wait_motion(motion_timeout_s)
-            await self.table.move_to(step.start_deg)
-            await self._wait_motion(motion_timeout_s)
-            await self.table.run_at(step.rates_deg_s)
-            await self._wait_motion(motion_timeout_s)
-        for attempt in (1, 2):
+        recoveries = 0
+        while True:
             try:
-                records = await self._record(step, progress)
+                await self._move(step, progress, motion_timeout_s)
+                records = await self._record_checked(step, progress)
                 break
-            except WindowQualityError as error:
-                if attempt == 2:
-                    raise WindowQualityError(f"step {progress.step}, second try: {error}") from None
-                self.stats.retried_windows += 1
+            except TRANSIENT_TABLE_FAULTS as error:
+                recoveries += 1
+                if recoveries > RECOVERIES_PER_STEP:
+                    raise type(error)(
+                        f"{error} (after {RECOVERIES_PER_STEP} recoveries in step {progress.step})"
+                    ) from error
+                await self._recover_table(error)
+                self.stats.link_recoveries += 1
         committed = list(records.values())
         if self.raw is not None:  # the samples on disk before the windows made of them
             await asyncio.to_thread(self.raw.sync)  # an fsync must not stall the readers
@@ -306,6 +323,58 @@ class Sequencer:
         self._sequence += 1
         self.stats.windows += 1
         self.stats.dwell_s += step.dwell_s
+
+    async def _recover_table(self, fault: TurntableError) -> None:
+        """Reconnect the table after a transient fault, within ``link_grace_s``; the fault
+        again, saying so, when the link does not come back in time."""
+        grace = self.timeouts.link_grace_s
+        lost = time.monotonic()
+        deadline = lost + grace
+        while True:
+            self._check()
+            status = None
+            with contextlib.suppress(*TRANSIENT_TABLE_FAULTS, TimeoutError):
+                await self.table.close()
+                await asyncio.wait_for(self.table.connect(), self.timeouts.command_s)
+                status = await self._status()
+            if status is not None:
+                if status.interlock_fault:
+                    raise InterlockFault(f"interlock fault found on reconnecting after: {fault}")
+                await self.table.close_interlock()  # as the run had it (a drive may re-enable)
+                if self.hooks.table_link is not None:
+                    self.hooks.table_link(str(fault), time.monotonic() - lost)
+                return
+            if time.monotonic() > deadline:
+                raise type(fault)(
+                    f"{fault}; the link did not come back within {grace:g} s "
+                    "([turntable] link_grace_s)"
+                ) from fault
+            await asyncio.sleep(min(0.5, max(grace, 0.01) / 4))
+
+    async def _move(self, step: Step, progress: Progress, motion_timeout_s: float) -> None:
+        """Command the step's motion and wait until it is complete (or at its rates)."""
+        self._progress(Progress(progress.profile, progress.step, progress.steps, "moving", 0.0))
+        if isinstance(step, StaticStep):
+            await self.table.move_to(step.angles_deg)
+            await self._wait_motion(motion_timeout_s)
+        else:
+            await self.table.run_at((0.0, 0.0, 0.0))
+            await self._wait_motion(motion_timeout_s)
+            await self.table.move_to(step.start_deg)
+            await self._wait_motion(motion_timeout_s)
+            await self.table.run_at(step.rates_deg_s)
+            await self._wait_motion(motion_timeout_s)
+
+    async def _record_checked(self, step: Step, progress: Progress) -> dict[int, WindowRecord]:
+        """The step's windows, recorded once more when a window fails its quality checks."""
+        try:
+            return await self._record(step, progress)
+        except WindowQualityError:
+            self.stats.retried_windows += 1
+        try:
+            return await self._record(step, progress)
+        except WindowQualityError as error:
+            raise WindowQualityError(f"step {progress.step}, second try: {error}") from None
 
     async def _hold(self, progress: Progress) -> None:
         """A pause at a checkpoint: bring the table to rest and wait for resume or abort."""

@@ -1,4 +1,5 @@
-"""A drive fault in the middle of a window: the run fails with the drive's reason.
+"""Drive faults mid-window fail the run with the drive's reason; a pause of the drives'
+answers is ridden through.
 
 The table is three per-axis drives (Modbus AZ, CANopen 402) served in-process by
 ``FieldbusServers``; the IMUs stream Xsens and VectorNav over TCP. At step 5 the
@@ -8,8 +9,10 @@ middle axis's drive faults (an AZ alarm, a CiA 402 EMCY) while a window records.
 import asyncio
 from collections.abc import Callable
 
+import numpy as np
 import pytest
 
+from turncal.drivers.sim import SimBench
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.fieldbus import FieldbusServers
 from turncal.drivers.sim.servers import ImuFormat, SimServers
@@ -19,7 +22,7 @@ from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers
 from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
 from turncal.service.station.sequencer import Progress, RunHooks
-from turncal.service.station.simulated_bench import build_bench
+from turncal.service.station.simulated_bench import bench_truths, build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
 
@@ -36,11 +39,16 @@ MOTOR_BLOCKED = 0x7121
 Inject = Callable[[FieldbusServers], None]
 
 
-def faulting_run(store: Store, driver: str, url_of: str, inject: Inject) -> RunResult | RunError:
-    """accel-24 on the per-axis drives; ``inject`` at step 5 while its window records."""
+def drive_run(
+    store: Store,
+    driver: str,
+    url_of: str,
+    react: Callable[[SimBench, FieldbusServers, Faults, Progress], None],
+    link_grace_s: float = 0.5,
+) -> tuple[SimBench, RunResult | RunError]:
+    """accel-24 + gyro-quick on the per-axis drives, ``react`` on every progress event."""
     bench = build_bench(wire_station(SPEED, FORMATS), SERIALS)
     faults = Faults()
-    injected: list[float] = []
 
     async def go() -> RunResult | RunError:
         servers = SimServers(bench, faults, formats=FORMATS)
@@ -49,23 +57,21 @@ def faulting_run(store: Store, driver: str, url_of: str, inject: Inject) -> RunR
         buses = await fieldbus.start()
         config = wire_station(SPEED, FORMATS, urls)
         table = config.turntable.model_copy(
-            update={"driver": driver, "url": buses[url_of], "timeout_s": 0.5}
+            update={
+                "driver": driver,
+                "url": buses[url_of],
+                "timeout_s": 0.5,
+                "link_grace_s": link_grace_s,
+            }
         )
         config = config.model_copy(update={"turntable": table})
         drivers = build_drivers(config, SERIALS)
-
-        def react(progress: Progress) -> None:
-            recording = progress.phase == "recording" and progress.window_fraction > 0.3
-            if progress.step == 5 and recording and not injected:
-                injected.append(bench.now())
-                inject(fieldbus)
-
         try:
             return await execute_run(
                 RunContext(config, drivers, store),
                 [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()],
                 accept_plan([load_profile("accel-24"), load_profile("gyro-quick")], config),
-                RunHooks(progress=react),
+                RunHooks(progress=lambda progress: react(bench, fieldbus, faults, progress)),
             )
         except RunError as error:
             return error
@@ -73,13 +79,51 @@ def faulting_run(store: Store, driver: str, url_of: str, inject: Inject) -> RunR
             await fieldbus.stop()
             await servers.stop()
 
-    result = asyncio.run(go())
+    return bench, asyncio.run(go())
+
+
+def faulting_run(store: Store, driver: str, url_of: str, inject: Inject) -> RunResult | RunError:
+    """``inject`` at step 5 while its window records; every axis must come to rest."""
+    injected: list[float] = []
+
+    def react(bench: SimBench, fieldbus: FieldbusServers, _: Faults, progress: Progress) -> None:
+        recording = progress.phase == "recording" and progress.window_fraction > 0.3
+        if progress.step == 5 and recording and not injected:
+            injected.append(bench.now())
+            inject(fieldbus)
+
+    bench, result = drive_run(store, driver, url_of, react)
     assert injected, "the fault was never injected"
     after = [c for c in bench.commands if c.sim_time_s > injected[0]]
     stopped = {int(c.args[0]) for c in after if c.name == "drive_stop"}
     assert stopped == {0, 1, 2}, after  # every axis brought to rest
     assert not any(c.name == "drive_position" and c.accepted for c in after), after
     return result
+
+
+def test_modbus_drives_that_stop_answering_for_a_second_cost_a_window(store: Store) -> None:
+    """Every Modbus request unanswered for 1 s mid-window: the run rides through (within
+    its 10 s grace), takes the window again and completes within 4 sigma."""
+    stalled: list[int] = []
+
+    def react(bench: SimBench, _: FieldbusServers, faults: Faults, progress: Progress) -> None:
+        if progress.step == 5 and progress.phase == "recording" and not stalled:
+            stalled.append(progress.step)
+            faults.stall_table = True
+            asyncio.get_running_loop().call_later(1.0, setattr, faults, "stall_table", False)
+
+    bench, result = drive_run(store, "modbus-az", "modbus_tcp", react, link_grace_s=10.0)
+    assert isinstance(result, RunResult), result
+    (run,) = store.runs()
+    assert run.status == "completed" and stalled == [5]
+    assert [e for e in store.events(run.id) if e["kind"] == "table-link"]
+    truths = bench_truths(bench, store, run.id)
+    errors = [
+        (value.estimate - truths[slot][name]) / value.sigma
+        for slot, record in result.calibrations.items()
+        for name, value in record.params.items()
+    ]
+    assert len(errors) == 48 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)
 
 
 @pytest.mark.parametrize(

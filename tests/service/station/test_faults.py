@@ -25,10 +25,14 @@ def run_with(
     store: Store,
     react: Callable[[SimBench, Progress, asyncio.Event], None],
     safe_stop_retry_s: float = 0.5,
+    link_grace_s: float = 0.3,
 ) -> tuple[SimBench, int]:
-    """Run accel-24 on one slot, calling ``react`` on every progress event; expect RunError."""
+    """Run accel-24 on one slot, calling ``react`` on every progress event; expect RunError
+    (a lost link is waited for ``link_grace_s``)."""
     station = sim_station(1)
-    table = station.turntable.model_copy(update={"safe_stop_retry_s": safe_stop_retry_s})
+    table = station.turntable.model_copy(
+        update={"safe_stop_retry_s": safe_stop_retry_s, "link_grace_s": link_grace_s}
+    )
     station = station.model_copy(update={"turntable": table})
     bench = build_bench(station, {1: SERIAL})
     abort = asyncio.Event()

@@ -28,10 +28,15 @@ FORMATS: dict[int, ImuFormat] = {1: "xsens", 2: "vectornav"}
 SPEED = 50.0  # simulator and drivers share one process and its core here
 
 
-def station(speed: float, urls: ServerUrls | None = None) -> StationConfig:
-    """The wire station with short table timeouts, so that faults show quickly."""
+def station(
+    speed: float, urls: ServerUrls | None = None, link_grace_s: float = 0.5
+) -> StationConfig:
+    """The wire station with short table timeouts and a short grace for a lost table link,
+    so that faults show quickly."""
     config = wire_station(speed, FORMATS, urls)
-    table = config.turntable.model_copy(update={"timeout_s": 0.5, "safe_stop_retry_s": 5.0})
+    table = config.turntable.model_copy(
+        update={"timeout_s": 0.5, "safe_stop_retry_s": 5.0, "link_grace_s": link_grace_s}
+    )
     return config.model_copy(update={"turntable": table})
 
 
@@ -39,6 +44,7 @@ def run_over_wire(
     store: Store,
     faults: Faults,
     react: Callable[[SimBench, Faults, Progress], None] | None = None,
+    link_grace_s: float = 0.5,
 ) -> tuple[SimBench, RunResult | RunError]:
     """accel-24 + gyro-quick on two slots through the protocol servers, in one process."""
     bench = build_bench(station(SPEED), SERIALS)
@@ -46,7 +52,7 @@ def run_over_wire(
     async def go() -> RunResult | RunError:
         servers = SimServers(bench, faults, formats=FORMATS)
         urls = await servers.start()
-        config = station(SPEED, urls)
+        config = station(SPEED, urls, link_grace_s)
         drivers = build_drivers(config, SERIALS)
         try:
             return await execute_run(
@@ -61,6 +67,44 @@ def run_over_wire(
             await servers.stop()
 
     return bench, asyncio.run(go())
+
+
+def assert_within_4_sigma(bench: SimBench, store: Store, result: RunResult) -> None:
+    truths = bench_truths(bench, store, result.run_id)
+    errors = [
+        (value.estimate - truths[slot][name]) / value.sigma
+        for slot, record in result.calibrations.items()
+        for name, value in record.params.items()
+    ]
+    assert len(errors) == 48 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)
+
+
+@pytest.mark.parametrize(
+    ("fault", "lasting_s"), [("drop_table_link", 2.0), ("stall_table", 1.0), ("stall_table", 5.0)]
+)
+def test_a_table_link_that_comes_back_within_its_grace_costs_a_window(
+    store: Store, fault: str, lasting_s: float
+) -> None:
+    """The connection closed, or every line ignored, in the middle of a window: the run
+    reconnects, takes that window again and completes within 4 sigma."""
+    started: list[int] = []
+
+    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
+        if progress.step == 5 and progress.phase == "recording" and not started:
+            started.append(progress.step)
+            setattr(faults, fault, True)
+            asyncio.get_running_loop().call_later(lasting_s, setattr, faults, fault, False)
+
+    bench, result = run_over_wire(store, Faults(), react, link_grace_s=10.0)
+    assert isinstance(result, RunResult), result
+    assert started == [5]
+    windows = store.windows(result.run_id)
+    assert [w.step_index for w in windows if w.slot == 1] == list(range(1, 31))
+    (run,) = store.runs()
+    assert run.status == "completed"
+    recoveries = [e["data"] for e in store.events(run.id) if e["kind"] == "table-link"]
+    assert len(recoveries) >= 1 and all(r["down_s"] > 0.0 for r in recoveries), recoveries
+    assert_within_4_sigma(bench, store, result)
 
 
 def test_one_percent_corrupted_frames_are_counted_and_the_result_holds(store: Store) -> None:

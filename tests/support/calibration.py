@@ -52,3 +52,10 @@ def normalised_errors(result: RunResult, truths: dict[int, dict[str, float]]) ->
             for name, value in record.params.items()
         ]
     )
+
+
+def assert_within_4_sigma(result: RunResult, truths: dict[int, dict[str, float]]) -> None:
+    """Every parameter of every unit of ``result`` within 4 sigma of its truth."""
+    errors = normalised_errors(result, truths)
+    assert len(errors) == 24 * len(result.calibrations), len(errors)
+    assert np.max(np.abs(errors)) < 4.0, np.round(errors, 1)

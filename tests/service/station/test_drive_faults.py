@@ -9,9 +9,9 @@ middle axis's drive faults (an AZ alarm, a CiA 402 EMCY) while a window records.
 import asyncio
 from collections.abc import Callable
 
-import numpy as np
 import pytest
 
+from tests.support.calibration import assert_within_4_sigma
 from turncal.drivers.sim import SimBench
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.fieldbus import FieldbusServers
@@ -117,13 +117,7 @@ def test_modbus_drives_that_stop_answering_for_a_second_cost_a_window(store: Sto
     (run,) = store.runs()
     assert run.status == "completed" and stalled == [5]
     assert [e for e in store.events(run.id) if e["kind"] == "table-link"]
-    truths = bench_truths(bench, store, run.id)
-    errors = [
-        (value.estimate - truths[slot][name]) / value.sigma
-        for slot, record in result.calibrations.items()
-        for name, value in record.params.items()
-    ]
-    assert len(errors) == 48 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)
+    assert_within_4_sigma(result, bench_truths(bench, store, run.id))
 
 
 @pytest.mark.parametrize(

@@ -6,6 +6,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
+from tests.support.calibration import assert_within_4_sigma
 from turncal.drivers.sim import SimBench
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.servers import ImuFormat, ServerUrls, SimServers
@@ -69,16 +70,6 @@ def run_over_wire(
     return bench, asyncio.run(go())
 
 
-def assert_within_4_sigma(bench: SimBench, store: Store, result: RunResult) -> None:
-    truths = bench_truths(bench, store, result.run_id)
-    errors = [
-        (value.estimate - truths[slot][name]) / value.sigma
-        for slot, record in result.calibrations.items()
-        for name, value in record.params.items()
-    ]
-    assert len(errors) == 48 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)
-
-
 @pytest.mark.parametrize(
     ("fault", "lasting_s"), [("drop_table_link", 2.0), ("stall_table", 1.0), ("stall_table", 5.0)]
 )
@@ -104,7 +95,7 @@ def test_a_table_link_that_comes_back_within_its_grace_costs_a_window(
     assert run.status == "completed"
     recoveries = [e["data"] for e in store.events(run.id) if e["kind"] == "table-link"]
     assert len(recoveries) >= 1 and all(r["down_s"] > 0.0 for r in recoveries), recoveries
-    assert_within_4_sigma(bench, store, result)
+    assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
 
 
 def test_one_percent_corrupted_frames_are_counted_and_the_result_holds(store: Store) -> None:
@@ -194,10 +185,4 @@ def test_a_run_failed_on_a_dropped_link_resumes_to_an_honest_calibration(store: 
     assert len(after) == 2 * (24 + 6)
     states = [e["data"]["status"] for e in store.events(result.run_id) if e["kind"] == "state"]
     assert states == ["running", "failed", "queued", "running", "completed"]
-    truths = bench_truths(bench, store, result.run_id)
-    errors = [
-        (value.estimate - truths[slot][name]) / value.sigma
-        for slot, record in result.calibrations.items()
-        for name, value in record.params.items()
-    ]
-    assert len(errors) == 48 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)
+    assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))

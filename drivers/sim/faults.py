@@ -16,6 +16,8 @@ class Faults:
       close every new connection at once until the flag is cleared; a pty stays
       open but reads and writes nothing.
     - ``stall_table``: ACL connections stay open but every line is discarded.
+    - ``stall_imu``: IMU connections stay open but no frame is sent (the samples
+      of that time are lost, as from a device that stopped streaming).
     - ``open_interlock``: True breaks the bench's interlock string
       (``open_interlock_fault``); False removes the cause, and the latch clears
       at the next ``:I:C``.
@@ -27,6 +29,7 @@ class Faults:
     drop_imu_link: bool = False
     drop_table_link: bool = False
     stall_table: bool = False
+    stall_imu: bool = False
     open_interlock: bool = False
     refuse_next_command: bool = False
     seed: int = 0

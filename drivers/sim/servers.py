@@ -281,7 +281,7 @@ class _ImuSlot:
 
     async def _run(self, channel: _Channel, session: ImuSession) -> None:
         def emit(block: SampleBlock) -> None:
-            if channel.backlog() <= STREAM_BACKLOG_BYTES:
+            if channel.backlog() <= STREAM_BACKLOG_BYTES and not self._faults.stall_imu:
                 frames = session.encode(block)
                 self._corrupt(frames, session.corruptible)
                 channel.write(frames.tobytes())

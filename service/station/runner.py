@@ -182,7 +182,7 @@ async def carry_out_run(
     station, store = context.station, context.store
     recorder = recorder or RunRecorder(store, run_id)
     control = control or RunControl()
-    hooks = journaled_table_link(hooks or RunHooks(), recorder)
+    hooks = journaled_links(hooks or RunHooks(), recorder)
     run = store.run(run_id)
     requests = [
         SlotRequest(slot.slot, slot.serial, slot.lot, slot.part)
@@ -299,16 +299,22 @@ async def _ready_slots(
     return setups
 
 
-def journaled_table_link(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:
-    """``hooks`` that also journal each table-link fault ridden through as a run event."""
-    given = hooks.table_link
+def journaled_links(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:
+    """``hooks`` that also journal each link fault ridden through as a run event
+    (``table-link``, ``imu-link``)."""
+    given_table, given_imu = hooks.table_link, hooks.imu_link
 
     def table_link(fault: str, down_s: float) -> None:
         recorder.event("table-link", {"fault": fault, "down_s": round(down_s, 3)})
-        if given is not None:
-            given(fault, down_s)
+        if given_table is not None:
+            given_table(fault, down_s)
 
-    return dataclasses.replace(hooks, table_link=table_link)
+    def imu_link(slot: int, fault: str, down_s: float) -> None:
+        recorder.event("imu-link", {"slot": slot, "fault": fault, "down_s": round(down_s, 3)})
+        if given_imu is not None:
+            given_imu(slot, fault, down_s)
+
+    return dataclasses.replace(hooks, table_link=table_link, imu_link=imu_link)
 
 
 def _end_slots(recorder: RunRecorder, sequencer: Sequencer | None, reason: str) -> None:

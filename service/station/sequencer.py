@@ -6,11 +6,15 @@ brought to rest; abort and every fault end in a safe stop of the table.
 Settle and dwell are counted on each IMU's own sample clock.
 
 A transient fault of the table link (no reply in time, the connection lost)
-is ridden through: the link is reconnected within ``link_grace_s`` while the
-table goes on with its own motion, the step's motion is commanded again (every
-command is absolute, so repeating it is harmless) and its window is taken
-again. A fault that is not transient (the interlock, a drive alarm, a refused
-command), a link down beyond the grace period, or more than
+is ridden through (``recovery.py``): the link is reconnected within
+``link_grace_s`` while the table goes on with its own motion, the step's motion
+is commanded again (every command is absolute, so repeating it is harmless)
+and its window is taken again. An IMU link that stalls or drops is reconnected
+the same way by its reader, the unit's serial checked again, and the window it
+cut is taken again once it streams; so is a window whose samples stop for more
+than ``GAP_FRACTION`` of it (a stream that paused without failing). A fault
+that is not transient (the interlock, a drive alarm, a refused command, another
+unit in the slot), a link down beyond the grace period, or more than
 ``RECOVERIES_PER_STEP`` recoveries in one step end the run in a safe stop.
 """
 
@@ -29,11 +33,9 @@ from turncal.drivers.imu import Imu, ImuError, ImuTimeout
 from turncal.drivers.turntable import (
     AxesReading,
     InterlockFault,
-    LinkLost,
     TableStatus,
     Turntable,
     TurntableError,
-    TurntableTimeout,
 )
 from turncal.service.calibration.records import WindowKind, WindowRecord
 from turncal.service.calibration.windows import (
@@ -46,12 +48,19 @@ from turncal.service.calibration.windows import (
 from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.profiles import StaticStep, Step
 from turncal.service.station.raw_file import RawWriter
+from turncal.service.station.recovery import (
+    TRANSIENT_TABLE_FAULTS,
+    reconnect_imu,
+    reconnect_table,
+)
 from turncal.service.station.streams import SlotStream
 from turncal.service.store import Store
 
-TRANSIENT_TABLE_FAULTS: tuple[type[TurntableError], ...] = (TurntableTimeout, LinkLost)
-"""Table faults a run rides through by reconnecting (see the module docstring)."""
 RECOVERIES_PER_STEP = 3
+GAP_FRACTION = 0.02
+"""Largest gap in a window's samples, as a fraction of the window (and at least
+``MIN_GAP_S``), before the window is taken again."""
+MIN_GAP_S = 0.5
 """Recoveries of the table link one step may use before the run fails."""
 
 
@@ -61,6 +70,10 @@ class RunAborted(Exception):
 
 class MotionIncomplete(TurntableError):
     """The table answered, but its motion did not complete in the time the plan allows."""
+
+
+class WindowCut(Exception):
+    """An IMU link fault cut the window being recorded: it is taken again."""
 
 
 @dataclass
@@ -82,7 +95,8 @@ class RunHooks:
     """Callbacks a run reports through: progress, committed windows, table readings,
     the moments a pause is taken and left, each IMU link's state as the run
     identifies it (``link(slot, None)`` when it answers, else the reason), and each
-    table-link fault ridden through (``table_link(fault, down_s)``)."""
+    table-link and IMU-link fault ridden through (``table_link(fault, down_s)``,
+    ``imu_link(slot, fault, down_s)``)."""
 
     progress: Callable[[Progress], None] | None = None
     windows: Callable[[Sequence[WindowRecord]], None] | None = None
@@ -92,6 +106,7 @@ class RunHooks:
     resumed: Callable[[], None] | None = None
     link: Callable[[int, str | None], None] | None = None
     table_link: Callable[[str, float], None] | None = None
+    imu_link: Callable[[int, str, float], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -167,6 +182,8 @@ class Sequencer:
         self.stats = RunStats()
         self.control = control or RunControl()
         self._reader_error: BaseException | None = None
+        self._imu_down: set[int] = set()  # slots whose IMU link is being reconnected
+        self._imu_cut: set[int] = set()  # slots reconnected since the window began
         self._sequence = 0
         self.safe_stop_failure: str | None = None
 
@@ -185,11 +202,14 @@ class Sequencer:
             self.hooks.progress(progress)
 
     async def _read_imu(self, setup: SlotSetup) -> None:
-        stream = self.streams[setup.slot]
         try:
             while True:
-                block = await setup.imu.read_block(self.timeouts.imu_block_s)
-                stream.add(block)
+                try:
+                    block = await setup.imu.read_block(self.timeouts.imu_block_s)
+                except ImuError as fault:
+                    await self._recover_imu(setup, fault)
+                    continue
+                self.streams[setup.slot].add(block)
                 if self.raw is not None:
                     self.raw.append(setup.slot, block)
                 self.stats.samples += len(block)
@@ -197,6 +217,33 @@ class Sequencer:
             raise
         except ImuError as error:
             self._reader_error = ImuError(f"slot {setup.slot} IMU: {error}")
+
+    async def _recover_imu(self, setup: SlotSetup, fault: ImuError) -> None:
+        """Reconnect the slot's IMU (``recovery.py``); its stream starts afresh (a new
+        clock context) and the window being recorded is cut."""
+        self._imu_down.add(setup.slot)
+        try:
+            down_s = await reconnect_imu(
+                setup.imu,
+                setup.serial,
+                setup.rate_hz,
+                fault,
+                self.timeouts.link_grace_s,
+                self.timeouts.command_s,
+            )
+            self.streams[setup.slot] = SlotStream()
+            self._imu_cut.add(setup.slot)
+        finally:
+            self._imu_down.discard(setup.slot)
+        self.stats.link_recoveries += 1
+        if self.hooks.imu_link is not None:
+            self.hooks.imu_link(setup.slot, str(fault), down_s)
+
+    async def _imu_back(self) -> None:
+        """Wait while an IMU link is being reconnected (its reader bounds the wait)."""
+        while self._imu_down:
+            self._check()
+            await asyncio.sleep(self.poll_interval_s)
 
     def _check(self) -> None:
         if self.control.abort.is_set() or self.control.interrupt.is_set():
@@ -226,8 +273,11 @@ class Sequencer:
         readings: list[AxesReading] = []
         deadline = complete_host + settle + dwell + self.timeouts.window_margin_s
         polls = 0
+        self._imu_cut.clear()
         while True:
             self._check()
+            if self._imu_down or self._imu_cut:
+                raise WindowCut(f"IMU link of slots {sorted(self._imu_down | self._imu_cut)}")
             reading = await self.table.read_axes()
             readings.append(reading)
             if self.hooks.reading is not None:
@@ -257,6 +307,9 @@ class Sequencer:
                 waited = deadline - complete_host
                 raise ImuTimeout(f"window on slots {missing} not complete within {waited:.1f} s")
             await asyncio.sleep(self.poll_interval_s)
+        if self._imu_down or self._imu_cut:  # a reconnect since the last poll
+            raise WindowCut(f"IMU link of slots {sorted(self._imu_down | self._imu_cut)}")
+        streams = dict(self.streams)  # these hold the window's samples, whatever comes next
         track = TableTrack(
             host_time_s=np.array([r.times_s() for r in readings]),
             position_deg=np.array([r.position_deg for r in readings]),
@@ -264,21 +317,27 @@ class Sequencer:
             round_trip_s=np.array([r.round_trip_s for r in readings]),
         )
         return {
-            setup.slot: await self._reduce(setup, step, targets[setup.slot], track, progress)
+            setup.slot: await self._reduce(
+                setup, streams[setup.slot], step, targets[setup.slot], track, progress
+            )
             for setup in self.slots
         }
 
     async def _reduce(
         self,
         setup: SlotSetup,
+        stream: SlotStream,
         step: Step,
         target: tuple[float, float],
         track: TableTrack,
         progress: Progress,
     ) -> WindowRecord:
-        stream = self.streams[setup.slot]
         start, end = target
         sliced = stream.window(start, end)
+        times = np.concatenate([[start], sliced.samples.sample_time_s, [end]])
+        gap = float(np.max(np.diff(times)))
+        if gap > max(MIN_GAP_S, GAP_FRACTION * (end - start)):
+            raise WindowCut(f"slot {setup.slot}: its samples stop for {gap:.2f} s of the window")
         arrivals = stream.arrivals(start, end)
         kind: WindowKind = "static" if isinstance(step, StaticStep) else "rate"
         header = WindowHeader(
@@ -310,8 +369,24 @@ class Sequencer:
                     raise type(error)(
                         f"{error} (after {RECOVERIES_PER_STEP} recoveries in step {progress.step})"
                     ) from error
-                await self._recover_table(error)
+                down_s = await reconnect_table(
+                    self.table,
+                    error,
+                    self.timeouts.link_grace_s,
+                    self.timeouts.command_s,
+                    self._check,
+                    self.hooks.status,
+                )
                 self.stats.link_recoveries += 1
+                if self.hooks.table_link is not None:
+                    self.hooks.table_link(str(error), down_s)
+            except WindowCut as cut:
+                recoveries += 1
+                if recoveries > RECOVERIES_PER_STEP:
+                    raise ImuError(
+                        f"{cut} cut step {progress.step} more than {RECOVERIES_PER_STEP} times"
+                    ) from None
+                await self._imu_back()
         committed = list(records.values())
         if self.raw is not None:  # the samples on disk before the windows made of them
             await asyncio.to_thread(self.raw.sync)  # an fsync must not stall the readers
@@ -323,33 +398,6 @@ class Sequencer:
         self._sequence += 1
         self.stats.windows += 1
         self.stats.dwell_s += step.dwell_s
-
-    async def _recover_table(self, fault: TurntableError) -> None:
-        """Reconnect the table after a transient fault, within ``link_grace_s``; the fault
-        again, saying so, when the link does not come back in time."""
-        grace = self.timeouts.link_grace_s
-        lost = time.monotonic()
-        deadline = lost + grace
-        while True:
-            self._check()
-            status = None
-            with contextlib.suppress(*TRANSIENT_TABLE_FAULTS, TimeoutError):
-                await self.table.close()
-                await asyncio.wait_for(self.table.connect(), self.timeouts.command_s)
-                status = await self._status()
-            if status is not None:
-                if status.interlock_fault:
-                    raise InterlockFault(f"interlock fault found on reconnecting after: {fault}")
-                await self.table.close_interlock()  # as the run had it (a drive may re-enable)
-                if self.hooks.table_link is not None:
-                    self.hooks.table_link(str(fault), time.monotonic() - lost)
-                return
-            if time.monotonic() > deadline:
-                raise type(fault)(
-                    f"{fault}; the link did not come back within {grace:g} s "
-                    "([turntable] link_grace_s)"
-                ) from fault
-            await asyncio.sleep(min(0.5, max(grace, 0.01) / 4))
 
     async def _move(self, step: Step, progress: Progress, motion_timeout_s: float) -> None:
         """Command the step's motion and wait until it is complete (or at its rates)."""

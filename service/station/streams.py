@@ -20,6 +20,17 @@ than the longest window (60 s and its spin-up), so that the middle of the span l
 this earlier time and a reader still behind at the window's end cannot tilt the line."""
 
 
+EMPTY_BLOCK = SampleBlock(
+    counter=np.zeros(0, np.int64),
+    sample_time_s=np.zeros(0),
+    host_time_s=np.zeros(0),
+    specific_force=np.zeros((0, 3)),
+    angular_rate=np.zeros((0, 3)),
+    temperature_c=np.zeros(0),
+)
+"""What a window of a stream that has no sample in it is made of."""
+
+
 @dataclass(frozen=True)
 class WindowSlice:
     """The samples of one window with the frame errors counted inside it."""
@@ -80,7 +91,7 @@ class SlotStream:
 
     def window(self, start_s: float, end_s: float) -> WindowSlice:
         """Samples with ``start_s <= sample_time < end_s``."""
-        blocks = [b for b in self._span(start_s, end_s) if len(b)]
+        blocks = [b for b in self._span(start_s, end_s) if len(b)] or [EMPTY_BLOCK]
         time = np.concatenate([b.sample_time_s for b in blocks])
         chosen = (time >= start_s) & (time < end_s)
         samples = WindowSamples(

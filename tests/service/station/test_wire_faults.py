@@ -186,3 +186,29 @@ def test_a_run_failed_on_a_dropped_link_resumes_to_an_honest_calibration(store: 
     states = [e["data"]["status"] for e in store.events(result.run_id) if e["kind"] == "state"]
     assert states == ["running", "failed", "queued", "running", "completed"]
     assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
+
+
+@pytest.mark.parametrize(("fault", "lasting_s"), [("drop_imu_link", 2.0), ("stall_imu", 3.0)])
+def test_an_imu_link_that_comes_back_costs_a_window(
+    store: Store, fault: str, lasting_s: float
+) -> None:
+    """Both IMUs' connections closed, or their streams silent beyond the read timeout, in
+    the middle of a window: each reader reconnects, checks the unit's serial, streams
+    again; the window is taken again and the run completes within 4 sigma."""
+    started: list[int] = []
+
+    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
+        if progress.step == 5 and progress.phase == "recording" and not started:
+            started.append(progress.step)
+            setattr(faults, fault, True)
+            asyncio.get_running_loop().call_later(lasting_s, setattr, faults, fault, False)
+
+    bench, result = run_over_wire(store, Faults(), react, link_grace_s=10.0)
+    assert isinstance(result, RunResult), result
+    (run,) = store.runs()
+    assert run.status == "completed" and started == [5]
+    recoveries = [e["data"] for e in store.events(run.id) if e["kind"] == "imu-link"]
+    assert {r["slot"] for r in recoveries} == set(SERIALS), recoveries
+    windows = store.windows(run.id)
+    assert [w.step_index for w in windows if w.slot == 2] == list(range(1, 31))
+    assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))

@@ -247,7 +247,7 @@ async def carry_out_run(
     recorder.state("completed")
     result.wall_s = time.monotonic() - started
     result.dwell_s = sequencer.stats.dwell_s
-    result.samples = sequencer.stats.samples
+    result.samples = sequencer.readers.samples
     return result
 
 

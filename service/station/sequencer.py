@@ -47,10 +47,10 @@ from turncal.service.calibration.windows import (
 )
 from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.profiles import StaticStep, Step
+from turncal.service.station.imu_readers import ImuReaders
 from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.recovery import (
     TRANSIENT_TABLE_FAULTS,
-    reconnect_imu,
     reconnect_table,
 )
 from turncal.service.station.streams import SlotStream
@@ -145,10 +145,9 @@ class Timeouts:
 
 @dataclass
 class RunStats:
-    """Figures the benchmark and the run result report."""
+    """Figures the benchmark and the run result report (the samples read: ``readers``)."""
 
     dwell_s: float = 0.0
-    samples: int = 0
     windows: int = 0
     retried_windows: int = 0
     link_recoveries: int = 0
@@ -178,12 +177,16 @@ class Sequencer:
         self.timeouts = timeouts or Timeouts()
         self.hooks = hooks or RunHooks()
         self.raw = raw
-        self.streams = {setup.slot: SlotStream() for setup in self.slots}
         self.stats = RunStats()
         self.control = control or RunControl()
-        self._reader_error: BaseException | None = None
-        self._imu_down: set[int] = set()  # slots whose IMU link is being reconnected
-        self._imu_cut: set[int] = set()  # slots reconnected since the window began
+        self.readers = ImuReaders(
+            self.slots,
+            raw,
+            self.timeouts.imu_block_s,
+            self.timeouts.link_grace_s,
+            self.timeouts.command_s,
+            self._imu_recovered,
+        )
         self._sequence = 0
         self.safe_stop_failure: str | None = None
 
@@ -201,55 +204,22 @@ class Sequencer:
         if self.hooks.progress is not None:
             self.hooks.progress(progress)
 
-    async def _read_imu(self, setup: SlotSetup) -> None:
-        try:
-            while True:
-                try:
-                    block = await setup.imu.read_block(self.timeouts.imu_block_s)
-                except ImuError as fault:
-                    await self._recover_imu(setup, fault)
-                    continue
-                self.streams[setup.slot].add(block)
-                if self.raw is not None:
-                    self.raw.append(setup.slot, block)
-                self.stats.samples += len(block)
-        except asyncio.CancelledError:
-            raise
-        except ImuError as error:
-            self._reader_error = ImuError(f"slot {setup.slot} IMU: {error}")
-
-    async def _recover_imu(self, setup: SlotSetup, fault: ImuError) -> None:
-        """Reconnect the slot's IMU (``recovery.py``); its stream starts afresh (a new
-        clock context) and the window being recorded is cut."""
-        self._imu_down.add(setup.slot)
-        try:
-            down_s = await reconnect_imu(
-                setup.imu,
-                setup.serial,
-                setup.rate_hz,
-                fault,
-                self.timeouts.link_grace_s,
-                self.timeouts.command_s,
-            )
-            self.streams[setup.slot] = SlotStream()
-            self._imu_cut.add(setup.slot)
-        finally:
-            self._imu_down.discard(setup.slot)
+    def _imu_recovered(self, slot: int, fault: str, down_s: float) -> None:
         self.stats.link_recoveries += 1
         if self.hooks.imu_link is not None:
-            self.hooks.imu_link(setup.slot, str(fault), down_s)
+            self.hooks.imu_link(slot, fault, down_s)
 
     async def _imu_back(self) -> None:
         """Wait while an IMU link is being reconnected (its reader bounds the wait)."""
-        while self._imu_down:
+        while self.readers.down:
             self._check()
             await asyncio.sleep(self.poll_interval_s)
 
     def _check(self) -> None:
         if self.control.abort.is_set() or self.control.interrupt.is_set():
             raise RunAborted("aborted by request")
-        if self._reader_error is not None:
-            raise self._reader_error
+        if self.readers.error is not None:
+            raise self.readers.error
 
     async def _wait_motion(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
@@ -273,11 +243,11 @@ class Sequencer:
         readings: list[AxesReading] = []
         deadline = complete_host + settle + dwell + self.timeouts.window_margin_s
         polls = 0
-        self._imu_cut.clear()
+        self.readers.cut.clear()
         while True:
             self._check()
-            if self._imu_down or self._imu_cut:
-                raise WindowCut(f"IMU link of slots {sorted(self._imu_down | self._imu_cut)}")
+            if cut := self.readers.interrupted():
+                raise WindowCut(f"IMU link of slots {cut}")
             reading = await self.table.read_axes()
             readings.append(reading)
             if self.hooks.reading is not None:
@@ -287,11 +257,11 @@ class Sequencer:
                 raise InterlockFault("interlock fault during a window")
             for setup in self.slots:
                 if setup.slot not in targets:
-                    first = self.streams[setup.slot].sample_time_at(complete_host)
+                    first = self.readers.streams[setup.slot].sample_time_at(complete_host)
                     if first is not None:
                         targets[setup.slot] = (first + settle, first + settle + dwell)
             fractions = [
-                ((self.streams[s].latest_sample_time or start) - start) / dwell
+                ((self.readers.streams[s].latest_sample_time or start) - start) / dwell
                 for s, (start, _) in targets.items()
             ]
             if len(targets) == len(self.slots) and min(fractions) >= 1.0:
@@ -307,9 +277,9 @@ class Sequencer:
                 waited = deadline - complete_host
                 raise ImuTimeout(f"window on slots {missing} not complete within {waited:.1f} s")
             await asyncio.sleep(self.poll_interval_s)
-        if self._imu_down or self._imu_cut:  # a reconnect since the last poll
-            raise WindowCut(f"IMU link of slots {sorted(self._imu_down | self._imu_cut)}")
-        streams = dict(self.streams)  # these hold the window's samples, whatever comes next
+        if cut := self.readers.interrupted():  # a reconnect since the last poll
+            raise WindowCut(f"IMU link of slots {cut}")
+        streams = dict(self.readers.streams)  # the window's samples, whatever comes next
         track = TableTrack(
             host_time_s=np.array([r.times_s() for r in readings]),
             position_deg=np.array([r.position_deg for r in readings]),
@@ -450,12 +420,9 @@ class Sequencer:
         """
         total = plan.steps
         self._sequence = skip_steps
-        readers: list[asyncio.Task[None]] = []
         try:
             await self.table.close_interlock()
-            for setup in self.slots:
-                await setup.imu.start(setup.rate_hz)
-                readers.append(asyncio.create_task(self._read_imu(setup)))
+            await self.readers.start()
             number = 0
             for profile, timeouts in zip(plan.profiles, plan.step_durations_s, strict=True):
                 for step, timeout in zip(profile.steps, timeouts, strict=True):
@@ -469,9 +436,7 @@ class Sequencer:
             await self.table.run_at((0.0, 0.0, 0.0))
             await self._wait_motion(self.timeouts.motion_margin_s)
         finally:
-            for task in readers:
-                task.cancel()
-            await asyncio.gather(*readers, return_exceptions=True)
+            await self.readers.stop()
             await self._safe_stop()
 
     async def _safe_stop(self) -> None:

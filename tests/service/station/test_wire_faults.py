@@ -71,13 +71,22 @@ def run_over_wire(
 
 
 @pytest.mark.parametrize(
-    ("fault", "lasting_s"), [("drop_table_link", 2.0), ("stall_table", 1.0), ("stall_table", 5.0)]
+    ("fault", "lasting_s", "journaled"),
+    [
+        ("drop_table_link", 2.0, "table-link"),
+        ("stall_table", 1.0, "table-link"),
+        ("stall_table", 5.0, "table-link"),
+        ("drop_imu_link", 2.0, "imu-link"),
+        ("stall_imu", 3.0, "imu-link"),
+    ],
 )
-def test_a_table_link_that_comes_back_within_its_grace_costs_a_window(
-    store: Store, fault: str, lasting_s: float
+def test_a_link_that_comes_back_within_its_grace_costs_a_window(
+    store: Store, fault: str, lasting_s: float, journaled: str
 ) -> None:
-    """The connection closed, or every line ignored, in the middle of a window: the run
-    reconnects, takes that window again and completes within 4 sigma."""
+    """In the middle of a window, the table's connection closes or every line is ignored,
+    or both IMUs' connections close or their streams go silent beyond the read timeout:
+    the run reconnects (an IMU's serial checked again), takes that window again and
+    completes within 4 sigma; each recovery is journaled."""
     started: list[int] = []
 
     def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
@@ -88,13 +97,14 @@ def test_a_table_link_that_comes_back_within_its_grace_costs_a_window(
 
     bench, result = run_over_wire(store, Faults(), react, link_grace_s=10.0)
     assert isinstance(result, RunResult), result
-    assert started == [5]
-    windows = store.windows(result.run_id)
-    assert [w.step_index for w in windows if w.slot == 1] == list(range(1, 31))
     (run,) = store.runs()
-    assert run.status == "completed"
-    recoveries = [e["data"] for e in store.events(run.id) if e["kind"] == "table-link"]
-    assert len(recoveries) >= 1 and all(r["down_s"] > 0.0 for r in recoveries), recoveries
+    assert run.status == "completed" and started == [5]
+    recoveries = [e["data"] for e in store.events(run.id) if e["kind"] == journaled]
+    assert recoveries and all(r["down_s"] > 0.0 for r in recoveries), recoveries
+    if journaled == "imu-link":
+        assert {r["slot"] for r in recoveries} == set(SERIALS), recoveries
+    for slot in SERIALS:
+        assert [w.step_index for w in store.windows(run.id, slot=slot)] == list(range(1, 31))
     assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
 
 
@@ -185,30 +195,4 @@ def test_a_run_failed_on_a_dropped_link_resumes_to_an_honest_calibration(store: 
     assert len(after) == 2 * (24 + 6)
     states = [e["data"]["status"] for e in store.events(result.run_id) if e["kind"] == "state"]
     assert states == ["running", "failed", "queued", "running", "completed"]
-    assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
-
-
-@pytest.mark.parametrize(("fault", "lasting_s"), [("drop_imu_link", 2.0), ("stall_imu", 3.0)])
-def test_an_imu_link_that_comes_back_costs_a_window(
-    store: Store, fault: str, lasting_s: float
-) -> None:
-    """Both IMUs' connections closed, or their streams silent beyond the read timeout, in
-    the middle of a window: each reader reconnects, checks the unit's serial, streams
-    again; the window is taken again and the run completes within 4 sigma."""
-    started: list[int] = []
-
-    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
-        if progress.step == 5 and progress.phase == "recording" and not started:
-            started.append(progress.step)
-            setattr(faults, fault, True)
-            asyncio.get_running_loop().call_later(lasting_s, setattr, faults, fault, False)
-
-    bench, result = run_over_wire(store, Faults(), react, link_grace_s=10.0)
-    assert isinstance(result, RunResult), result
-    (run,) = store.runs()
-    assert run.status == "completed" and started == [5]
-    recoveries = [e["data"] for e in store.events(run.id) if e["kind"] == "imu-link"]
-    assert {r["slot"] for r in recoveries} == set(SERIALS), recoveries
-    windows = store.windows(run.id)
-    assert [w.step_index for w in windows if w.slot == 2] == list(range(1, 31))
     assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))

@@ -11,6 +11,7 @@ from sqlalchemy import Engine
 from sqlalchemy.engine import Connection
 from sqlalchemy.exc import DBAPIError, SQLAlchemyError
 
+from turncal.service.store import schema
 from turncal.service.store.schema import begin_write
 
 PASSWORD_IN_URL = re.compile(r"(://[^/@:]*:)[^/@]*@")  # the password in a URL, hidden in messages
@@ -40,7 +41,14 @@ class StoreBase:
             with begin_write(self._engine) as conn:
                 yield conn
         except SQLAlchemyError as exc:
-            raise StoreError(f"cannot {action}: {reason(exc)}") from exc
+            raise StoreError(f"cannot {action}: {reason(exc)}{self._locked(exc)}") from exc
+
+    def _locked(self, exc: SQLAlchemyError) -> str:
+        """For a database another process kept locked: which one, and how long we waited."""
+        if "database is locked" not in str(exc):
+            return ""
+        where = self._engine.url.database or str(self._engine.url)
+        return f" ({where}, waited {schema.BUSY_TIMEOUT_MS / 1000:g} s for another process's lock)"
 
 
 def reason(exc: BaseException) -> str:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sqlite3
 import struct
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -14,7 +16,7 @@ from sqlalchemy.exc import DBAPIError
 
 from tests.support.store import PROFILES, calibration, count, raw_sql, window
 from turncal.service.calibration.records import ParameterEstimate, WindowRecord
-from turncal.service.store import Store, StoreError
+from turncal.service.store import Store, StoreError, schema
 from turncal.service.store import store as store_module
 from turncal.service.store.lifecycle import RUN_STATUSES, TransitionRefused
 from turncal.service.store.runs import RunSlot, SlotRequest
@@ -80,6 +82,26 @@ def test_read_only_database_is_refused_at_open(db_path: Path) -> None:
     with pytest.raises(StoreError, match="readonly") as error:
         Store.open(f"sqlite:///file:{db_path}?mode=ro&uri=true")
     assert "\n" not in str(error.value)
+
+
+def test_a_database_locked_by_another_process_is_waited_for_then_named(
+    db_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(schema, "BUSY_TIMEOUT_MS", 300)
+    with Store.open(db_path) as store:
+        other = sqlite3.connect(db_path, isolation_level=None)
+        other.execute("BEGIN IMMEDIATE")  # another process writing, and not letting go
+        try:
+            started = time.monotonic()
+            with pytest.raises(StoreError, match="database is locked") as refused:
+                store.add_unit("0388A1F2", "P", "L")
+            assert time.monotonic() - started >= 0.25
+            assert str(db_path) in str(refused.value) and "waited 0.3 s" in str(refused.value)
+        finally:
+            other.execute("ROLLBACK")
+            other.close()
+        store.add_unit("0388A1F2", "P", "L")  # once it is released, the write goes through
+        assert store.unit("0388A1F2") is not None
 
 
 def test_password_is_hidden_in_errors() -> None:

@@ -21,6 +21,8 @@ class Faults:
     - ``open_interlock``: True breaks the bench's interlock string
       (``open_interlock_fault``); False removes the cause, and the latch clears
       at the next ``:I:C``.
+    - ``corrupt_burst``: the next that many IMU frames of every slot are corrupted
+      (as ``corrupt_fraction``); each server counts its own slot's down.
     - ``refuse_next_command``: the next ACL line holding a set command is refused
       with ESR bit 4; the server clears the flag when it uses it.
     """
@@ -32,6 +34,7 @@ class Faults:
     stall_imu: bool = False
     open_interlock: bool = False
     refuse_next_command: bool = False
+    corrupt_burst: int = 0
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -253,6 +253,7 @@ class _ImuSlot:
         self._rng = np.random.default_rng([faults.seed, slot])
         self._stream: asyncio.Task[None] | None = None
         self._stream_hz: float | None = None
+        self._burst_left: int | None = None  # frames of the current burst still to corrupt
 
     async def serve(self, channel: _Channel) -> None:
         """Answer the client, streaming while it asks to, until it leaves."""
@@ -289,12 +290,25 @@ class _ImuSlot:
         await stream_blocks(self._link, emit)
 
     def _corrupt(self, frames: NDArray[np.uint8], span: slice) -> None:
-        """Flip one byte (XOR FF) of ``span`` in each frame with probability corrupt_fraction."""
+        """Flip one byte (XOR FF) of ``span`` in each frame with probability corrupt_fraction,
+        and in every frame of a burst (``corrupt_burst`` frames from when it is set)."""
+        burst = self._faults.corrupt_burst
+        if burst > 0 and self._burst_left is None:
+            self._burst_left = burst
+        elif burst == 0:
+            self._burst_left = None
+        hit = np.zeros(frames.shape[0], dtype=bool)
+        if self._burst_left:
+            taken = min(self._burst_left, frames.shape[0])
+            hit[:taken] = True
+            self._burst_left -= taken
         fraction = self._faults.corrupt_fraction
-        if fraction <= 0.0:
+        if fraction > 0.0:
+            hit |= self._rng.random(frames.shape[0]) < fraction
+        chosen = np.flatnonzero(hit)
+        if chosen.size == 0:
             return
-        hit = np.flatnonzero(self._rng.random(frames.shape[0]) < fraction)
-        frames[hit, self._rng.integers(span.start, span.stop, hit.size)] ^= 0xFF
+        frames[chosen, self._rng.integers(span.start, span.stop, chosen.size)] ^= 0xFF
 
 
 def _sessions(fmt: str, serial: str, rate_hz: float) -> Callable[[], ImuSession]:

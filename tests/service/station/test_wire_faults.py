@@ -129,6 +129,25 @@ def test_one_percent_corrupted_frames_are_counted_and_the_result_holds(store: St
     assert abs(errors[worst]) < 4.0, (names[worst], errors[worst])
 
 
+def test_a_burst_of_50_corrupted_frames_is_counted_and_the_result_holds(store: Store) -> None:
+    """50 frames in a row fail their checksum, on both IMUs, in the middle of a window."""
+    bursts: list[int] = []
+
+    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
+        inside = progress.phase == "recording" and 0.2 < progress.window_fraction < 0.8
+        if progress.step == 5 and inside and not bursts:
+            bursts.append(progress.step)
+            faults.corrupt_burst = 50
+
+    bench, result = run_over_wire(store, Faults(), react)
+    assert isinstance(result, RunResult), result
+    assert bursts == [5]
+    windows = store.windows(result.run_id)
+    for slot in SERIALS:
+        assert sum(w.rejected_frames for w in windows if w.slot == slot) == 50
+    assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
+
+
 def test_dropped_table_link_stops_the_run_and_the_table_is_stopped_on_return(
     store: Store,
 ) -> None:

@@ -9,20 +9,13 @@ changed, and the calibration is within 4 sigma of the simulator's truth.
 
 from __future__ import annotations
 
-import json
-import select
 import signal
-import subprocess
-import sys
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
 
+from tests.support.processes import bearer, ended, serve, wait_for
 from turncal.service.sim.demo import SimulatorProcess, demo_station
 from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
@@ -34,45 +27,6 @@ SPEED = 50.0
 SERIALS = {1: "0000C001", 2: "0000C002"}
 PROFILES = ["accel-24", "gyro-quick"]
 KILL_AFTER_WINDOWS = 8  # per slot: well into the accelerometer profile
-TIMEOUT_S = 180.0
-
-
-@contextmanager
-def serve(
-    station: Path, db: Path, where: dict[str, Any]
-) -> Iterator[tuple[subprocess.Popen[str], dict[str, Any]]]:
-    """``turncal serve`` for the station, pointed at the running simulator."""
-    command = [sys.executable, "-m", "turncal.service.cli", "serve", "--config", str(station)]
-    command += ["--db", str(db), "--port", "0", "--turntable", where["turntable"]]
-    for slot, target in where["imu"].items():
-        command += ["--imu", f"{slot}={target}"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
-    assert process.stdout is not None
-    ready, _, _ = select.select([process.stdout], [], [], 60.0)
-    line = process.stdout.readline() if ready else ""
-    if not line:
-        process.kill()
-        raise AssertionError("turncal serve did not print its ready line within 60 s")
-    try:
-        yield process, json.loads(line)
-    finally:
-        if process.poll() is None:
-            process.terminate()
-            process.wait(60)
-
-
-def _bearer(key: str) -> dict[str, str]:
-    return {"Authorization": f"Bearer {key}"}
-
-
-def wait_for(client: httpx.Client, run_id: int, done: Any) -> dict[str, Any]:
-    deadline = time.monotonic() + TIMEOUT_S
-    while time.monotonic() < deadline:
-        view: dict[str, Any] = client.get(f"/api/v1/runs/{run_id}").json()
-        if done(view):
-            return view
-        time.sleep(0.2)
-    raise AssertionError(f"run {run_id} did not get there within {TIMEOUT_S} s: {view}")
 
 
 def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Path) -> None:
@@ -92,7 +46,7 @@ def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Pat
             "profiles": PROFILES,
         }
         with serve(station, db, simulator.where) as (process, ready):
-            with httpx.Client(base_url=ready["url"], headers=_bearer(station_key)) as line:
+            with httpx.Client(base_url=ready["url"], headers=bearer(station_key)) as line:
                 run_id = line.post("/api/v1/runs", json=body).raise_for_status().json()["id"]
                 wait_for(
                     line,
@@ -106,12 +60,10 @@ def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Pat
             assert store.run(run_id).status == "running"
         with serve(station, db, simulator.where) as (process, ready):
             assert ready["interrupted"] == [run_id]
-            with httpx.Client(base_url=ready["url"], headers=_bearer(technician_key)) as tech:
+            with httpx.Client(base_url=ready["url"], headers=bearer(technician_key)) as tech:
                 assert tech.get(f"/api/v1/runs/{run_id}").json()["status"] == "interrupted"
                 tech.post(f"/api/v1/runs/{run_id}/resume").raise_for_status()
-                final = wait_for(
-                    tech, run_id, lambda v: v["status"] in ("completed", "failed", "aborted")
-                )
+                final = wait_for(tech, run_id, ended)
         assert final["status"] == "completed", final
     finally:
         truth = simulator.stop()

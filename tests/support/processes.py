@@ -14,6 +14,11 @@ from typing import Any
 
 import httpx
 
+from turncal.service.sim.demo import demo_station
+from turncal.service.store import Store
+from turncal.service.store.keys import issue_key
+from turncal.service.store.runs import SlotRequest
+
 TIMEOUT_S = 180.0  # a run of the tests' plans that has not ended by then has hung
 
 
@@ -60,3 +65,27 @@ def wait_for(
 
 def ended(view: dict[str, Any]) -> bool:
     return view["status"] in ("completed", "failed", "aborted")
+
+
+def demo_bench(
+    folder: Path, serials: dict[int, str], speed: float
+) -> tuple[Path, Path, dict[str, str]]:
+    """The demo station file for ``serials`` at ``speed``, a database beside it, and a
+    station and a technician key in it."""
+    requests = [SlotRequest(slot, serial) for slot, serial in serials.items()]
+    station = folder / "station.toml"
+    station.write_text(demo_station(speed, requests), encoding="utf-8")
+    db = folder / "turncal.sqlite"
+    with Store.open(db) as store:
+        keys = {role: issue_key(store, role, role)[1] for role in ("station", "technician")}
+    return station, db, keys
+
+
+def start_body(serials: dict[int, str], lot: str) -> dict[str, Any]:
+    """A run of accel-24 + gyro-quick on ``serials`` of the part SIM-IMU."""
+    return {
+        "slots": [{"slot": slot, "serial": serial} for slot, serial in serials.items()],
+        "lot": lot,
+        "part": "SIM-IMU",
+        "profiles": ["accel-24", "gyro-quick"],
+    }

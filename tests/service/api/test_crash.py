@@ -15,38 +15,24 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.support.processes import bearer, ended, serve, wait_for
-from turncal.service.sim.demo import SimulatorProcess, demo_station
+from tests.support.processes import bearer, demo_bench, ended, serve, start_body, wait_for
+from turncal.service.sim.demo import SimulatorProcess
 from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
-from turncal.service.store.keys import issue_key
-from turncal.service.store.runs import SlotRequest
 
 pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SPEED = 50.0
 SERIALS = {1: "0000C001", 2: "0000C002"}
-PROFILES = ["accel-24", "gyro-quick"]
 KILL_AFTER_WINDOWS = 8  # per slot: well into the accelerometer profile
 
 
 def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Path) -> None:
-    requests = [SlotRequest(slot, serial) for slot, serial in SERIALS.items()]
-    station = tmp_path / "station.toml"
-    station.write_text(demo_station(SPEED, requests), encoding="utf-8")
-    db = tmp_path / "turncal.sqlite"
-    with Store.open(db) as store:
-        station_key = issue_key(store, "station", "line")[1]
-        technician_key = issue_key(store, "technician", "tech")[1]
+    station, db, keys = demo_bench(tmp_path, SERIALS, SPEED)
     simulator = SimulatorProcess(station, tmp_path / "truth.json")
     try:
-        body = {
-            "slots": [{"slot": slot, "serial": serial} for slot, serial in SERIALS.items()],
-            "lot": "CRASH-1",
-            "part": "SIM-IMU",
-            "profiles": PROFILES,
-        }
+        body = start_body(SERIALS, "CRASH-1")
         with serve(station, db, simulator.where) as (process, ready):
-            with httpx.Client(base_url=ready["url"], headers=bearer(station_key)) as line:
+            with httpx.Client(base_url=ready["url"], headers=bearer(keys["station"])) as line:
                 run_id = line.post("/api/v1/runs", json=body).raise_for_status().json()["id"]
                 wait_for(
                     line,
@@ -60,7 +46,7 @@ def test_a_killed_service_resumes_its_run_to_an_honest_calibration(tmp_path: Pat
             assert store.run(run_id).status == "running"
         with serve(station, db, simulator.where) as (process, ready):
             assert ready["interrupted"] == [run_id]
-            with httpx.Client(base_url=ready["url"], headers=bearer(technician_key)) as tech:
+            with httpx.Client(base_url=ready["url"], headers=bearer(keys["technician"])) as tech:
                 assert tech.get(f"/api/v1/runs/{run_id}").json()["status"] == "interrupted"
                 tech.post(f"/api/v1/runs/{run_id}/resume").raise_for_status()
                 final = wait_for(tech, run_id, ended)

@@ -17,12 +17,10 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.support.processes import bearer, ended, serve, wait_for
-from turncal.service.sim.demo import SimulatorProcess, demo_station
+from tests.support.processes import bearer, demo_bench, ended, serve, start_body, wait_for
+from turncal.service.sim.demo import SimulatorProcess
 from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
-from turncal.service.store.keys import issue_key
-from turncal.service.store.runs import SlotRequest
 
 pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SPEED = 50.0
@@ -31,23 +29,13 @@ STOP_AT = 6  # windows per slot committed when the service is stopped
 
 
 def test_a_service_stopped_for_two_seconds_completes_its_run(tmp_path: Path) -> None:
-    requests = [SlotRequest(slot, serial) for slot, serial in SERIALS.items()]
-    station = tmp_path / "station.toml"
-    station.write_text(demo_station(SPEED, requests), encoding="utf-8")
-    db = tmp_path / "turncal.sqlite"
-    with Store.open(db) as store:
-        key = issue_key(store, "station", "line")[1]
+    station, db, keys = demo_bench(tmp_path, SERIALS, SPEED)
     simulator = SimulatorProcess(station, tmp_path / "truth.json")
     try:
-        body = {
-            "slots": [{"slot": slot, "serial": serial} for slot, serial in SERIALS.items()],
-            "lot": "STOP-1",
-            "part": "SIM-IMU",
-            "profiles": ["accel-24", "gyro-quick"],
-        }
+        body = start_body(SERIALS, "STOP-1")
         with (
             serve(station, db, simulator.where) as (process, ready),
-            httpx.Client(base_url=ready["url"], headers=bearer(key)) as line,
+            httpx.Client(base_url=ready["url"], headers=bearer(keys["station"])) as line,
         ):
             run_id = line.post("/api/v1/runs", json=body).raise_for_status().json()["id"]
             wait_for(line, run_id, lambda v: min(s["windows"] for s in v["slots"]) >= STOP_AT)

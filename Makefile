@@ -54,6 +54,7 @@ bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_sim_bench.py
 	$(BIN)/python bench/bench_samples.py
 	$(BIN)/python bench/bench_raw_memory.py
+	$(BIN)/python bench/bench_soak.py
 
 clean:
 	rm -rf $(VENV)

@@ -11,8 +11,8 @@ is ridden through (``recovery.py``): the link is reconnected within
 is commanded again (every command is absolute, so repeating it is harmless)
 and its window is taken again. An IMU link that stalls or drops is reconnected
 the same way by its reader, the unit's serial checked again, and the window it
-cut is taken again once it streams; so is a window whose samples stop for more
-than ``GAP_FRACTION`` of it (a stream that paused without failing). A fault
+cut is taken again once it streams; so is a window holding fewer than
+``MIN_COVERAGE`` of its samples (a stream that paused without failing). A fault
 that is not transient (the interlock, a drive alarm, a refused command, another
 unit in the slot), a link down beyond the grace period, or more than
 ``RECOVERIES_PER_STEP`` recoveries in one step end the run in a safe stop.
@@ -57,10 +57,9 @@ from turncal.service.station.streams import SlotStream
 from turncal.service.store import Store
 
 RECOVERIES_PER_STEP = 3
-GAP_FRACTION = 0.02
-"""Largest gap in a window's samples, as a fraction of the window (and at least
-``MIN_GAP_S``), before the window is taken again."""
-MIN_GAP_S = 0.5
+MIN_COVERAGE = 0.5
+"""Fewest samples a window may hold, as a fraction of its length times the output
+rate, before it is taken again (a gap alone does not spoil a window's reference)."""
 """Recoveries of the table link one step may use before the run fails."""
 
 
@@ -304,10 +303,12 @@ class Sequencer:
     ) -> WindowRecord:
         start, end = target
         sliced = stream.window(start, end)
-        times = np.concatenate([[start], sliced.samples.sample_time_s, [end]])
-        gap = float(np.max(np.diff(times)))
-        if gap > max(MIN_GAP_S, GAP_FRACTION * (end - start)):
-            raise WindowCut(f"slot {setup.slot}: its samples stop for {gap:.2f} s of the window")
+        expected = (end - start) * setup.rate_hz
+        if len(sliced.samples.sample_time_s) < MIN_COVERAGE * expected:
+            raise WindowCut(
+                f"slot {setup.slot}: {len(sliced.samples.sample_time_s)} of about "
+                f"{expected:.0f} samples in the window"
+            )
         arrivals = stream.arrivals(start, end)
         kind: WindowKind = "static" if isinstance(step, StaticStep) else "rate"
         header = WindowHeader(

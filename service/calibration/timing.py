@@ -20,11 +20,13 @@ from scipy.optimize import linprog
 FloatArray = NDArray[np.float64]
 
 
-MAX_OFFSET_STEP_S = 0.1
-"""Largest change of the time offset in one Gauss-Newton step (s)."""
-MAX_PHASE_STEP_DEG = 1.0
-"""Largest change of an axis phase in one Gauss-Newton step (deg): the rates are
-close to linear in the angles over that much."""
+MAX_SHIFT_STEP_DEG = 10.0
+"""Largest change, in one Gauss-Newton step, of where the trajectory puts any axis
+at any sample of the window (deg): the predicted rates are close to linear in the
+angles over that much. A step beyond it is shortened along its own direction, so
+that a move along which the trajectory does not change (a common offset traded
+for phases of every axis) is never cut, which clipping each parameter did: the
+fit then crawled instead of converging."""
 
 
 class TimingError(ValueError):
@@ -229,6 +231,15 @@ def coarse_offset(
     return float(offsets[best])
 
 
+def _step_share(step: FloatArray, axis_rate_deg_s: FloatArray, tau_span_s: float) -> float:
+    """Share of a Gauss-Newton step (offset, scale, phases) to take: at most 1, and
+    small enough that no axis moves by more than ``MAX_SHIFT_STEP_DEG`` at any sample."""
+    common = step[2:] + axis_rate_deg_s * step[0]
+    shift = np.abs(common) + np.abs(axis_rate_deg_s * step[1]) * tau_span_s
+    largest = float(np.max(shift))
+    return 1.0 if largest <= MAX_SHIFT_STEP_DEG else MAX_SHIFT_STEP_DEG / largest
+
+
 def estimate_time_base(
     measured_rate: FloatArray,
     tau_s: FloatArray,
@@ -262,6 +273,7 @@ def estimate_time_base(
     )[free]
     prior_information = np.diag(1.0 / prior_variances)
     covariance = np.diag(prior_variances)
+    tau_span = float(np.max(np.abs(tau))) if n else 0.0
     state = np.zeros(5)
     state[0] = start_offset_s
     for _ in range(iterations):
@@ -281,9 +293,7 @@ def estimate_time_base(
         gradient = jacobian.T @ residual / noise_variance - prior_information @ state[free]
         step = np.zeros(5)
         step[free] = covariance @ gradient
-        step[0] = np.clip(step[0], -MAX_OFFSET_STEP_S, MAX_OFFSET_STEP_S)
-        step[2:] = np.clip(step[2:], -MAX_PHASE_STEP_DEG, MAX_PHASE_STEP_DEG)
-        state = state + step
+        state = state + step * _step_share(step, rates, tau_span)
         if np.all(np.abs(step[free]) < 1e-3 * np.sqrt(np.diag(covariance))):
             break
     else:

@@ -57,10 +57,10 @@ from turncal.service.station.streams import SlotStream
 from turncal.service.store import Store
 
 RECOVERIES_PER_STEP = 3
+"""Recoveries of the table link one step may use before the run fails."""
 MIN_COVERAGE = 0.5
 """Fewest samples a window may hold, as a fraction of its length times the output
 rate, before it is taken again (a gap alone does not spoil a window's reference)."""
-"""Recoveries of the table link one step may use before the run fails."""
 
 
 class RunAborted(Exception):

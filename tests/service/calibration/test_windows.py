@@ -54,7 +54,11 @@ def true_rate(slot: SlotKinematics, angles_deg: np.ndarray) -> np.ndarray:
 
 
 def window(
-    seed: int, clock_error_s: float = 0.0, spread_s: float = 0.01, late_s: float = 0.0
+    seed: int,
+    clock_error_s: float = 0.0,
+    spread_s: float = 0.01,
+    late_s: float = 0.0,
+    reading_errors_s: np.ndarray = READING_ERRORS_S,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(true window-mean rate, reduce_window's reference and sigma, and the readings' own).
 
@@ -62,7 +66,8 @@ def window(
     sample clock, ``spread_s`` the arrival spread the map claims. With ``late_s``
     the table is read as a loaded host reads a one-frame controller: all axes at
     one instant, only 5 times in the window, each reading stamped late by an
-    exponential time of that mean (s), the same for its three axes."""
+    exponential time of that mean (s), the same for its three axes. Otherwise each
+    axis's readings are off by ``reading_errors_s`` (3,) in common, plus 1 ms of scatter."""
     rng = np.random.default_rng(seed)
     slot = context()
     time = np.arange(round(DURATION_S * RATE_HZ)) / RATE_HZ
@@ -81,7 +86,7 @@ def window(
         errors = np.repeat(rng.exponential(late_s, (len(reading_time), 1)), 3, axis=1)
     else:
         reading_time = np.arange(0.05, DURATION_S, 0.05)
-        errors = READING_ERRORS_S + rng.normal(0.0, 0.001, (len(reading_time), 3))
+        errors = reading_errors_s + rng.normal(0.0, 0.001, (len(reading_time), 3))
     reported = reading_time[:, None] + errors + clock_error_s
     track = TableTrack(
         host_time_s=reported,
@@ -92,7 +97,7 @@ def window(
     clock = ClockMap(slope=1.0, intercept_s=0.0, spread_s=spread_s)
     record = reduce_window(WindowHeader(1, 1, 1, "p", 1), "rate", samples, track, clock, slot)
     readings_only = true_rate(
-        slot, START_DEG - READING_ERRORS_S * AXIS_RATES_DEG_S + angles - START_DEG
+        slot, START_DEG - reading_errors_s * AXIS_RATES_DEG_S + angles - START_DEG
     )
     return truth.mean(axis=0), {
         "reference": np.array(record.reference_angular_rate),
@@ -132,6 +137,23 @@ def test_a_clock_map_off_by_seconds_is_found() -> None:
     reference is honest again."""
     for seed in range(2):
         truth, result = window(seed, clock_error_s=5.0, spread_s=2.0)
+        error = (result["reference"] - truth) / result["sigma"]
+        assert np.all(np.abs(error) < 4.0), (seed, error)
+
+
+@pytest.mark.parametrize("reading_errors_s", [(0.0, 0.3, 0.6), (0.6, 0.3, 0.0)])
+def test_drives_read_one_after_another_over_a_slow_link_converge(
+    reading_errors_s: tuple[float, float, float],
+) -> None:
+    """Three drives read in turn over a slow bus leave each axis's readings hundreds of
+    ms apart, and the 200 deg/s axis's phase free over tens of degrees. The fit trades
+    the common offset against the phases along a direction in which the trajectory does
+    not change at all: steps clipped per parameter crawled along it and never converged
+    (the run failed on a loaded host); steps shortened along their own direction do."""
+    for seed in range(2):
+        truth, result = window(
+            seed, clock_error_s=0.4, spread_s=1.0, reading_errors_s=np.array(reading_errors_s)
+        )
         error = (result["reference"] - truth) / result["sigma"]
         assert np.all(np.abs(error) < 4.0), (seed, error)
 

@@ -23,6 +23,10 @@ class Faults:
       at the next ``:I:C``.
     - ``corrupt_burst``: the next that many IMU frames of every slot are corrupted
       (as ``corrupt_fraction``); each server counts its own slot's down.
+    - ``jump_imu_counter``: from the next frame on, the IMU packet counters (Xsens
+      PacketCounter) run that many samples ahead (a negative value: behind) while
+      the sample clock goes on, as after a unit's counter glitch; each server
+      jumps once per value set, and clearing it keeps the counter where it is.
     - ``refuse_next_command``: the next ACL line holding a set command is refused
       with ESR bit 4; the server clears the flag when it uses it.
     """
@@ -35,6 +39,7 @@ class Faults:
     open_interlock: bool = False
     refuse_next_command: bool = False
     corrupt_burst: int = 0
+    jump_imu_counter: int = 0
     seed: int = 0
 
     def __post_init__(self) -> None:

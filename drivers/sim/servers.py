@@ -18,6 +18,7 @@ serial line, a unit never waits for its host: a block finding more than
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import os
 import tty
 from collections.abc import Callable, Coroutine, Mapping
@@ -254,6 +255,12 @@ class _ImuSlot:
         self._stream: asyncio.Task[None] | None = None
         self._stream_hz: float | None = None
         self._burst_left: int | None = None  # frames of the current burst still to corrupt
+        self._counter_shift = 0  # samples the counters run ahead, from counter jumps
+        self._jumped = 0  # the jump_imu_counter value already applied
+
+    def replace_unit(self, session: Callable[[], ImuSession]) -> None:
+        """Serve new clients as another unit (``session`` makes its format sessions)."""
+        self._new_session = session
 
     async def serve(self, channel: _Channel) -> None:
         """Answer the client, streaming while it asks to, until it leaves."""
@@ -283,11 +290,21 @@ class _ImuSlot:
     async def _run(self, channel: _Channel, session: ImuSession) -> None:
         def emit(block: SampleBlock) -> None:
             if channel.backlog() <= STREAM_BACKLOG_BYTES and not self._faults.stall_imu:
-                frames = session.encode(block)
+                frames = session.encode(self._shift_counter(block))
                 self._corrupt(frames, session.corruptible)
                 channel.write(frames.tobytes())
 
         await stream_blocks(self._link, emit)
+
+    def _shift_counter(self, block: SampleBlock) -> SampleBlock:
+        """The block with its counters shifted by every jump set so far (``jump_imu_counter``)."""
+        jump = self._faults.jump_imu_counter
+        if jump != self._jumped:
+            self._counter_shift += jump
+            self._jumped = jump
+        if self._counter_shift == 0:
+            return block
+        return dataclasses.replace(block, counter=block.counter + self._counter_shift)
 
     def _corrupt(self, frames: NDArray[np.uint8], span: slice) -> None:
         """Flip one byte (XOR FF) of ``span`` in each frame with probability corrupt_fraction,
@@ -347,6 +364,7 @@ class SimServers:
         self._endpoints: list[_Endpoint] = []
         self._watch: asyncio.Task[None] | None = None
         self._interlock_fault = False
+        self._sessions: dict[int, _ImuSlot] = {}
 
     async def start(
         self, host: str = "127.0.0.1", ptys: bool = False, ports: Mapping[str, int] | None = None
@@ -359,7 +377,7 @@ class SimServers:
         ports = ports or {}
         if self._watch is not None:
             raise RuntimeError("servers already started")
-        sessions = {}
+        sessions = self._sessions
         for slot, fmt in self._formats.items():
             link = self.bench.imu(slot)
             await link.connect()
@@ -382,6 +400,13 @@ class SimServers:
             urls["imu"][slot] = await endpoint.start(host, ports.get(str(slot), 0))
         self._watch = asyncio.create_task(self._watch_faults())
         return urls
+
+    def swap_unit(self, slot: int, serial: str) -> None:
+        """Put another unit, ``serial``, in ``slot``, as an operator swapping units would:
+        connections opened from now on identify as it (its samples are the slot's)."""
+        self._sessions[slot].replace_unit(
+            _sessions(self._formats[slot], serial, self.bench.rate_hz(slot))
+        )
 
     async def stop(self) -> None:
         """Close every connection and server, and the bench links."""

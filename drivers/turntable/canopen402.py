@@ -10,8 +10,10 @@ one instant. Positions are counts / ``counts_per_degree`` (deg; continuous axes 
 within [0, 360) by the drive's position range limit), rates counts/s / cpd (deg/s).
 
 Supervision: every node produces a heartbeat every ``heartbeat_ms``; one older than
-``HEARTBEAT_LOST_PERIODS`` periods, or an NMT state other than OPERATIONAL, makes the
-next call raise ``DriveFault``; so does an EMCY (once, with its code and meaning).
+``HEARTBEAT_LOST_PERIODS`` periods makes the next call raise ``LinkLost`` (the node or
+its bus is silent: reconnecting may bring it back); an NMT state other than
+OPERATIONAL raises ``DriveFault``, and so does an EMCY (once, with its code and
+meaning).
 
 Threading: canopen's blocking calls (SDO, the 402 state walk) run in worker threads;
 frames arrive on python-can's notifier thread and are handed to the event loop of
@@ -43,6 +45,7 @@ from turncal.drivers.turntable.base import (
     AxisMode,
     CommandRejected,
     DriveFault,
+    LinkLost,
     TableStatus,
     TurntableError,
     TurntableTimeout,
@@ -421,7 +424,11 @@ class Cia402Turntable:
             async with asyncio.timeout(self.timeout_s):
                 replies = [await self._pending[i] for i in range(3)]
         except TimeoutError:
-            missing = [self._axes[i].label for i, f in self._pending.items() if not f.done()]
+            missing = [  # the future awaited when the time ran out was cancelled
+                self._axes[i].label
+                for i, f in self._pending.items()
+                if f.cancelled() or not f.done()
+            ]
             raise TurntableTimeout(
                 f"no position (TPDO2) within {self.timeout_s} s of SYNC from {', '.join(missing)}"
             ) from None
@@ -492,7 +499,8 @@ class Cia402Turntable:
         return self._network
 
     def _check(self, emcy: bool = True) -> None:
-        """Raise DriveFault for a lost heartbeat, a node not OPERATIONAL, or a new EMCY."""
+        """Raise LinkLost for a lost heartbeat, DriveFault for a node not OPERATIONAL or a
+        new EMCY."""
         self._link()
         now, limit = time.monotonic(), HEARTBEAT_LOST_PERIODS * self.heartbeat_ms / 1000.0
         for axis in self._axes:
@@ -504,7 +512,7 @@ class Cia402Turntable:
                 raise DriveFault(axis.name, f"EMCY from node {axis.node.id}: {fault[1]}", fault[0])
             if seen is None or now - seen > limit:
                 age = "none received" if seen is None else f"last {now - seen:.3f} s ago"
-                raise DriveFault(axis.name, f"heartbeat lost from node {axis.node.id} ({age})")
+                raise LinkLost(f"{axis.label}: heartbeat lost from node {axis.node.id} ({age})")
             if state != 5:
                 raise DriveFault(
                     axis.name, f"node {axis.node.id} in NMT state 0x{state:02X}, not OPERATIONAL"

@@ -44,6 +44,7 @@ from turncal.service.plans.targets import PAPER_PLANS, compare
 from turncal.service.sim.demo import run_demo
 from turncal.service.station.connections import apply_overrides, build_drivers
 from turncal.service.station.resume import resume_run
+from turncal.service.station.run_control import RunHooks
 from turncal.service.station.runner import (
     RunContext,
     RunResult,
@@ -51,7 +52,6 @@ from turncal.service.station.runner import (
     recorded_station,
     solve_run,
 )
-from turncal.service.station.sequencer import RunHooks
 from turncal.service.station.simulated_bench import bench_truths
 from turncal.service.store.lifecycle import allowed
 from turncal.service.store.runs import SlotRequest

@@ -19,7 +19,7 @@ from turncal.service.calibration.units import drift_in_report_units, report_scal
 from turncal.service.cli.common import FAILED, PASSED, UsageError, err_console
 from turncal.service.plans.search_path import Folder, Found
 from turncal.service.plans.targets import BIAS_FACTOR, TargetVerdict
-from turncal.service.station import sequencer
+from turncal.service.station import run_control
 from turncal.service.station.runner import RunResult
 
 Truths = dict[int, dict[str, float]]
@@ -43,11 +43,11 @@ def progress_bar() -> Progress:
     return Progress(*columns, console=err_console)
 
 
-def progress_printer(progress: Progress) -> Callable[[sequencer.Progress], None]:
+def progress_printer(progress: Progress) -> Callable[[run_control.Progress], None]:
     """The sequencer's progress hook, drawn on ``progress``."""
     task = progress.add_task("starting", total=1.0)
 
-    def update(event: sequencer.Progress) -> None:
+    def update(event: run_control.Progress) -> None:
         done = (event.step - 1 + event.window_fraction) / event.steps
         label = f"{event.profile} step {event.step}/{event.steps} {event.phase}"
         progress.update(task, completed=done, description=label)

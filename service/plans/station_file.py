@@ -132,7 +132,9 @@ class SlotConfig(_Strict):
 
     ``can-dbc`` takes a CAN bus URL, the unit's ``can_node`` address on that bus
     and optionally the ``dbc`` file describing its messages (default: the one
-    shipped for the simulated unit).
+    shipped for the simulated unit). ``link_grace_s``: how long a run waits for
+    this IMU's link to come back (reconnecting) before it fails (default: the
+    turntable's ``link_grace_s``).
     """
 
     id: int = Field(ge=1, le=64)
@@ -145,6 +147,7 @@ class SlotConfig(_Strict):
     can_node: int = Field(default=0, ge=0, le=15)
     dbc: str | None = None
     sim_serial: str | None = Field(default=None, pattern=r"^[0-9A-Za-z_-]{1,32}$")
+    link_grace_s: float | None = Field(default=None, ge=0.0, le=600.0)
 
     @model_validator(mode="after")
     def _url(self) -> SlotConfig:

@@ -25,8 +25,8 @@ from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import load_station
 from turncal.service.station.connections import apply_overrides, build_drivers
+from turncal.service.station.run_control import Progress, RunHooks
 from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
-from turncal.service.station.sequencer import Progress, RunHooks
 from turncal.service.station.simulated_bench import file_truths
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest

@@ -45,9 +45,9 @@ from turncal.service.station.requests import (
     load_profiles,
 )
 from turncal.service.station.resume import recorded_profiles, reopen_run
+from turncal.service.station.run_control import Progress, RunControl, RunHooks
 from turncal.service.station.run_view import LiveRun, RunView, run_view
 from turncal.service.station.runner import RunContext, RunError, carry_out_run, queue_run
-from turncal.service.station.sequencer import Progress, RunControl, RunHooks
 from turncal.service.station.table_hold import AXES, TableHold, TableUnavailable
 from turncal.service.store import Store
 from turncal.service.store.lifecycle import ACTIVE_STATUSES, RunStatus, allowed

@@ -107,7 +107,6 @@ async def reconnect_imu(
                 pass
         if time.monotonic() > lost + grace_s:
             raise ImuError(
-                f"{fault}; the link did not come back within {grace_s:g} s "
-                "([turntable] link_grace_s)"
+                f"{fault}; the link did not come back within {grace_s:g} s ([[slot]] link_grace_s)"
             ) from fault
         await asyncio.sleep(_pause(grace_s))

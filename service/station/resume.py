@@ -14,6 +14,7 @@ from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.profiles import Profile, ProfileError
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.station.recorder import RunRecorder
+from turncal.service.station.run_control import RunControl, RunHooks
 from turncal.service.station.runner import (
     RUN_FAILED,
     RunContext,
@@ -22,7 +23,6 @@ from turncal.service.station.runner import (
     refuse_if_busy,
     run_on_links,
 )
-from turncal.service.station.sequencer import RunControl, RunHooks
 from turncal.service.store import Store
 from turncal.service.store.lifecycle import allowed
 from turncal.service.store.runs import RunRecord

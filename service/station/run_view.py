@@ -18,7 +18,7 @@ from pydantic import Field
 from turncal.service.calibration.records import CalibrationRecord
 from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.parts import Failure
-from turncal.service.station.sequencer import Progress, RunControl
+from turncal.service.station.run_control import Progress, RunControl
 from turncal.service.store import Store
 from turncal.service.store.lifecycle import RunStatus, SlotStatus
 from turncal.service.store.runs import ProfileRef, RunRecord

@@ -31,14 +31,14 @@ from turncal.service.plans.station_file import (
 from turncal.service.station.connections import StationDrivers
 from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.recorder import RunRecorder
-from turncal.service.station.sequencer import (
+from turncal.service.station.run_control import (
     RunAborted,
     RunControl,
     RunHooks,
-    Sequencer,
     SlotSetup,
     Timeouts,
 )
+from turncal.service.station.sequencer import Sequencer
 from turncal.service.store import Store
 from turncal.service.store.runs import ProfileRef, RunRecord, RunRequest, RunSlot, SlotRequest
 
@@ -183,6 +183,7 @@ async def carry_out_run(
     recorder = recorder or RunRecorder(store, run_id)
     control = control or RunControl()
     hooks = journaled_links(hooks or RunHooks(), recorder)
+    hooks = dataclasses.replace(hooks, slot_failed=_failing_alone(recorder, hooks.slot_failed))
     run = store.run(run_id)
     requests = [
         SlotRequest(slot.slot, slot.serial, slot.lot, slot.part)
@@ -237,7 +238,7 @@ async def carry_out_run(
     finally:
         if raw is not None:  # whatever happened, what arrived is kept and recorded
             store.set_run_raw(run_id, str(raw.path), raw.close())
-    result.calibrations = _solve_slots(context, run_id, [s.slot for s in setups], recorder)
+    result.calibrations = _solve_slots(context, run_id, [s.slot for s in sequencer.slots], recorder)
     run = store.run(run_id)
     result.failed_slots = {s.slot: s.reason or "failed" for s in run.slots if s.status == "failed"}
     if not result.calibrations:
@@ -293,9 +294,14 @@ async def _ready_slots(
             recorder.slot(request.slot, "failed", f"slot {request.slot}: {problem}")
             continue
         recorder.slot(request.slot, "running")
-        rate_hz = station.slot_by_id(request.slot).rate_hz
+        config = station.slot_by_id(request.slot)
+        grace_s = (
+            station.turntable.link_grace_s if config.link_grace_s is None else config.link_grace_s
+        )
         kinematics = slot_kinematics(station, request.slot)
-        setups.append(SlotSetup(request.slot, request.serial, imu, rate_hz, kinematics))
+        setups.append(
+            SlotSetup(request.slot, request.serial, imu, config.rate_hz, kinematics, grace_s)
+        )
     return setups
 
 
@@ -315,6 +321,19 @@ def journaled_links(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:
             given_imu(slot, fault, down_s)
 
     return dataclasses.replace(hooks, table_link=table_link, imu_link=imu_link)
+
+
+def _failing_alone(
+    recorder: RunRecorder, given: Callable[[int, str], None] | None
+) -> Callable[[int, str], None]:
+    """A ``slot_failed`` hook that records the slot as failed (and calls ``given``)."""
+
+    def slot_failed(slot: int, reason: str) -> None:
+        recorder.slot(slot, "failed", reason)
+        if given is not None:
+            given(slot, reason)
+
+    return slot_failed
 
 
 def _end_slots(recorder: RunRecorder, sequencer: Sequencer | None, reason: str) -> None:

@@ -11,11 +11,12 @@ is ridden through (``recovery.py``): the link is reconnected within
 is commanded again (every command is absolute, so repeating it is harmless)
 and its window is taken again. An IMU link that stalls or drops is reconnected
 the same way by its reader, the unit's serial checked again, and the window it
-cut is taken again once it streams; so is a window holding fewer than
-``MIN_COVERAGE`` of its samples (a stream that paused without failing). A fault
-that is not transient (the interlock, a drive alarm, a refused command, another
-unit in the slot), a link down beyond the grace period, or more than
-``RECOVERIES_PER_STEP`` recoveries in one step end the run in a safe stop.
+cut is taken again once it streams; so is a window holding too few of its
+samples (``step_windows.py``). An IMU that comes back as another unit fails its
+slot alone: the run goes on with the others (and fails when none is left). A
+fault that is not transient (the interlock, a drive alarm, a refused command),
+a link down beyond its grace period, or more than ``RECOVERIES_PER_STEP``
+recoveries in one step end the run in a safe stop.
 """
 
 from __future__ import annotations
@@ -24,122 +25,35 @@ import asyncio
 import contextlib
 import dataclasses
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from turncal.drivers.imu import Imu, ImuError, ImuTimeout
-from turncal.drivers.turntable import (
-    AxesReading,
-    InterlockFault,
-    TableStatus,
-    Turntable,
-    TurntableError,
-)
-from turncal.service.calibration.records import WindowKind, WindowRecord
-from turncal.service.calibration.windows import (
-    SlotKinematics,
-    TableTrack,
-    WindowHeader,
-    WindowQualityError,
-    reduce_on_arrivals,
-)
+from turncal.drivers.imu import ImuError
+from turncal.drivers.turntable import InterlockFault, TableStatus, Turntable, TurntableError
+from turncal.service.calibration.records import WindowRecord
+from turncal.service.calibration.windows import WindowHeader, WindowQualityError
 from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.profiles import StaticStep, Step
 from turncal.service.station.imu_readers import ImuReaders
 from turncal.service.station.raw_file import RawWriter
-from turncal.service.station.recovery import (
-    TRANSIENT_TABLE_FAULTS,
-    reconnect_table,
+from turncal.service.station.recovery import TRANSIENT_TABLE_FAULTS, reconnect_table
+from turncal.service.station.run_control import (
+    Progress,
+    RunAborted,
+    RunControl,
+    RunHooks,
+    SlotSetup,
+    Timeouts,
 )
-from turncal.service.station.streams import SlotStream
+from turncal.service.station.step_windows import StepWindows, WindowCut
 from turncal.service.store import Store
 
 RECOVERIES_PER_STEP = 3
-"""Recoveries of the table link one step may use before the run fails."""
-MIN_COVERAGE = 0.5
-"""Fewest samples a window may hold, as a fraction of its length times the output
-rate, before it is taken again (a gap alone does not spoil a window's reference)."""
-
-
-class RunAborted(Exception):
-    """The operator asked to abort; the table was brought to a safe stop."""
+"""Recoveries (table link, cut windows) one step may use before the run fails."""
 
 
 class MotionIncomplete(TurntableError):
     """The table answered, but its motion did not complete in the time the plan allows."""
-
-
-class WindowCut(Exception):
-    """An IMU link fault cut the window being recorded: it is taken again."""
-
-
-@dataclass
-class RunControl:
-    """What the operator can ask of a running sequence, seen at every poll.
-
-    ``interrupt`` stops it like ``abort`` but leaves it resumable (the service
-    is shutting down).
-    """
-
-    abort: asyncio.Event = field(default_factory=asyncio.Event)
-    pause: asyncio.Event = field(default_factory=asyncio.Event)
-    resume: asyncio.Event = field(default_factory=asyncio.Event)
-    interrupt: asyncio.Event = field(default_factory=asyncio.Event)
-
-
-@dataclass
-class RunHooks:
-    """Callbacks a run reports through: progress, committed windows, table readings,
-    the moments a pause is taken and left, each IMU link's state as the run
-    identifies it (``link(slot, None)`` when it answers, else the reason), and each
-    table-link and IMU-link fault ridden through (``table_link(fault, down_s)``,
-    ``imu_link(slot, fault, down_s)``)."""
-
-    progress: Callable[[Progress], None] | None = None
-    windows: Callable[[Sequence[WindowRecord]], None] | None = None
-    reading: Callable[[AxesReading], None] | None = None
-    status: Callable[[TableStatus], None] | None = None
-    paused: Callable[[], None] | None = None
-    resumed: Callable[[], None] | None = None
-    link: Callable[[int, str | None], None] | None = None
-    table_link: Callable[[str, float], None] | None = None
-    imu_link: Callable[[int, str, float], None] | None = None
-
-
-@dataclass(frozen=True)
-class SlotSetup:
-    """One fixture slot as the sequencer drives it."""
-
-    slot: int
-    serial: str
-    imu: Imu
-    rate_hz: float
-    kinematics: SlotKinematics
-
-
-@dataclass(frozen=True)
-class Progress:
-    """Where a run is: step ``step`` (1-based) of ``steps`` overall, and the phase in it."""
-
-    profile: str
-    step: int
-    steps: int
-    phase: str
-    window_fraction: float
-
-
-@dataclass
-class Timeouts:
-    """Host-clock limits (s) on every wait for hardware."""
-
-    command_s: float = 2.0
-    imu_block_s: float = 2.0
-    motion_margin_s: float = 30.0
-    window_margin_s: float = 30.0
-    safe_stop_retry_s: float = 10.0
-    link_grace_s: float = 10.0
 
 
 @dataclass
@@ -179,12 +93,18 @@ class Sequencer:
         self.stats = RunStats()
         self.control = control or RunControl()
         self.readers = ImuReaders(
+            self.slots, raw, self.timeouts.imu_block_s, self.timeouts.command_s, self._imu_recovered
+        )
+        self.step_windows = StepWindows(
+            table,
             self.slots,
-            raw,
-            self.timeouts.imu_block_s,
-            self.timeouts.link_grace_s,
-            self.timeouts.command_s,
-            self._imu_recovered,
+            self.readers,
+            self._check,
+            self._status,
+            self._progress,
+            self.hooks.reading,
+            poll_interval_s,
+            self.timeouts.window_margin_s,
         )
         self._sequence = 0
         self.safe_stop_failure: str | None = None
@@ -219,6 +139,13 @@ class Sequencer:
             raise RunAborted("aborted by request")
         if self.readers.error is not None:
             raise self.readers.error
+        for setup in [s for s in self.slots if s.slot in self.readers.failed]:
+            reason = f"slot {setup.slot}: {self.readers.failed[setup.slot]}"
+            if len(self.slots) == 1:
+                raise ImuError(reason)
+            self.slots.remove(setup)  # the run goes on without it; its windows stay
+            if self.hooks.slot_failed is not None:
+                self.hooks.slot_failed(setup.slot, reason)
 
     async def _wait_motion(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
@@ -233,99 +160,6 @@ class Sequencer:
             if time.monotonic() > deadline:
                 raise MotionIncomplete(f"motion not complete within {timeout_s:.1f} s")
             await asyncio.sleep(self.poll_interval_s)
-
-    async def _record(self, step: Step, progress: Progress) -> dict[int, WindowRecord]:
-        settle = step.settle_s if isinstance(step, StaticStep) else step.spin_up_s
-        dwell = step.dwell_s
-        complete_host = time.monotonic()
-        targets: dict[int, tuple[float, float]] = {}
-        readings: list[AxesReading] = []
-        deadline = complete_host + settle + dwell + self.timeouts.window_margin_s
-        polls = 0
-        self.readers.cut.clear()
-        while True:
-            self._check()
-            if cut := self.readers.interrupted():
-                raise WindowCut(f"IMU link of slots {cut}")
-            reading = await self.table.read_axes()
-            readings.append(reading)
-            if self.hooks.reading is not None:
-                self.hooks.reading(reading)
-            polls += 1
-            if polls % 10 == 0 and (await self._status()).interlock_fault:
-                raise InterlockFault("interlock fault during a window")
-            for setup in self.slots:
-                if setup.slot not in targets:
-                    first = self.readers.streams[setup.slot].sample_time_at(complete_host)
-                    if first is not None:
-                        targets[setup.slot] = (first + settle, first + settle + dwell)
-            fractions = [
-                ((self.readers.streams[s].latest_sample_time or start) - start) / dwell
-                for s, (start, _) in targets.items()
-            ]
-            if len(targets) == len(self.slots) and min(fractions) >= 1.0:
-                if (await self._status()).interlock_fault:  # however few polls the window had
-                    raise InterlockFault("interlock fault during a window")
-                break
-            fraction = float(np.clip(min(fractions, default=0.0), 0.0, 1.0))
-            self._progress(
-                Progress(progress.profile, progress.step, progress.steps, "recording", fraction)
-            )
-            if time.monotonic() > deadline:
-                missing = [s.slot for s in self.slots if s.slot not in targets] or list(targets)
-                waited = deadline - complete_host
-                raise ImuTimeout(f"window on slots {missing} not complete within {waited:.1f} s")
-            await asyncio.sleep(self.poll_interval_s)
-        if cut := self.readers.interrupted():  # a reconnect since the last poll
-            raise WindowCut(f"IMU link of slots {cut}")
-        streams = dict(self.readers.streams)  # the window's samples, whatever comes next
-        track = TableTrack(
-            host_time_s=np.array([r.times_s() for r in readings]),
-            position_deg=np.array([r.position_deg for r in readings]),
-            rate_deg_s=np.array([r.rate_deg_s for r in readings]),
-            round_trip_s=np.array([r.round_trip_s for r in readings]),
-        )
-        return {
-            setup.slot: await self._reduce(
-                setup, streams[setup.slot], step, targets[setup.slot], track, progress
-            )
-            for setup in self.slots
-        }
-
-    async def _reduce(
-        self,
-        setup: SlotSetup,
-        stream: SlotStream,
-        step: Step,
-        target: tuple[float, float],
-        track: TableTrack,
-        progress: Progress,
-    ) -> WindowRecord:
-        start, end = target
-        sliced = stream.window(start, end)
-        expected = (end - start) * setup.rate_hz
-        if len(sliced.samples.sample_time_s) < MIN_COVERAGE * expected:
-            raise WindowCut(
-                f"slot {setup.slot}: {len(sliced.samples.sample_time_s)} of about "
-                f"{expected:.0f} samples in the window"
-            )
-        arrivals = stream.arrivals(start, end)
-        kind: WindowKind = "static" if isinstance(step, StaticStep) else "rate"
-        header = WindowHeader(
-            run_id=self.run_id,
-            slot=setup.slot,
-            sequence=self._sequence,
-            profile=progress.profile,
-            step_index=progress.step,
-            rejected_frames=sliced.rejected_frames,
-            lost_samples=sliced.lost_samples,
-        )
-        # In a worker thread: the IMU streams and the table keep being read meanwhile.
-        record = await asyncio.to_thread(
-            reduce_on_arrivals, header, kind, sliced.samples, track, arrivals, setup.kinematics
-        )
-        stream.release_before(start)
-        return record
 
     async def _step(self, step: Step, progress: Progress, motion_timeout_s: float) -> None:
         recoveries = 0
@@ -358,6 +192,7 @@ class Sequencer:
                         f"{cut} cut step {progress.step} more than {RECOVERIES_PER_STEP} times"
                     ) from None
                 await self._imu_back()
+                self._check()  # a slot whose IMU came back as another unit leaves here
         committed = list(records.values())
         if self.raw is not None:  # the samples on disk before the windows made of them
             await asyncio.to_thread(self.raw.sync)  # an fsync must not stall the readers
@@ -386,12 +221,16 @@ class Sequencer:
 
     async def _record_checked(self, step: Step, progress: Progress) -> dict[int, WindowRecord]:
         """The step's windows, recorded once more when a window fails its quality checks."""
+
+        def header(slot: int) -> WindowHeader:
+            return WindowHeader(self.run_id, slot, self._sequence, progress.profile, progress.step)
+
         try:
-            return await self._record(step, progress)
+            return await self.step_windows.take(step, progress, header)
         except WindowQualityError:
             self.stats.retried_windows += 1
         try:
-            return await self._record(step, progress)
+            return await self.step_windows.take(step, progress, header)
         except WindowQualityError as error:
             raise WindowQualityError(f"step {progress.step}, second try: {error}") from None
 

@@ -55,7 +55,9 @@ def normalised_errors(result: RunResult, truths: dict[int, dict[str, float]]) ->
 
 
 def assert_within_4_sigma(result: RunResult, truths: dict[int, dict[str, float]]) -> None:
-    """Every parameter of every unit of ``result`` within 4 sigma of its truth."""
+    """Every parameter of every unit of ``result`` within 4 sigma of its truth; the worst
+    is printed (``pytest -rP`` shows it: the fault matrix's figures)."""
     errors = normalised_errors(result, truths)
     assert len(errors) == 24 * len(result.calibrations), len(errors)
+    print(f"worst |error|/sigma {np.max(np.abs(errors)):.2f} over {len(errors)} parameters")
     assert np.max(np.abs(errors)) < 4.0, np.round(errors, 1)

@@ -15,7 +15,7 @@ from turncal.drivers.sim.axis import AxisLimits
 from turncal.drivers.sim.bench import SimBench
 from turncal.drivers.sim.canopen_drives import CanopenDrives
 from turncal.drivers.sim.imu_model import Site
-from turncal.drivers.turntable.base import DriveFault, Turntable
+from turncal.drivers.turntable.base import DriveFault, LinkLost, Turntable
 from turncal.drivers.turntable.canopen402 import Cia402Turntable
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
@@ -163,7 +163,7 @@ def test_silenced_node_is_a_lost_heartbeat() -> None:
         await table.close_interlock()
         drives.silence(2, True)
         await asyncio.sleep(5 * HEARTBEAT_MS / 1000)  # lost after 3 periods
-        with pytest.raises(DriveFault, match="inner axis drive fault: heartbeat lost from node 3"):
+        with pytest.raises(LinkLost, match="heartbeat lost from node 3"):
             await table.read_axes()
         drives.silence(2, False)
         await asyncio.sleep(2 * HEARTBEAT_MS / 1000)

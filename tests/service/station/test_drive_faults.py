@@ -1,5 +1,5 @@
 """Drive faults mid-window fail the run with the drive's reason; a pause of the drives'
-answers is ridden through.
+answers is ridden through, and so is a CANopen heartbeat lost once.
 
 The table is three per-axis drives (Modbus AZ, CANopen 402) served in-process by
 ``FieldbusServers``; the IMUs stream Xsens and VectorNav over TCP. At step 5 the
@@ -20,8 +20,8 @@ from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import load_profile
 from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers
+from turncal.service.station.run_control import Progress, RunHooks
 from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
-from turncal.service.station.sequencer import Progress, RunHooks
 from turncal.service.station.simulated_bench import bench_truths, build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
@@ -149,3 +149,29 @@ def test_a_drive_fault_stops_the_table_and_fails_the_run(
     assert reason in run.reason and code in run.reason, run.reason
     for slot in SERIALS:  # the windows of steps 1-4 were committed and stay
         assert [w.step_index for w in store.windows(run.id, slot=slot)] == [1, 2, 3, 4]
+
+
+def test_a_canopen_heartbeat_lost_once_costs_a_window(store: Store) -> None:
+    """The middle axis's node falls silent for 0.5 s (five heartbeat periods) mid-window:
+    the master finds its heartbeat (or its SYNC reply) missing, reconnects within the
+    10 s grace, configuring and enabling every node again, takes the window again and
+    completes within 4 sigma; the recovery is journaled."""
+    silenced: list[int] = []
+
+    def react(bench: SimBench, fieldbus: FieldbusServers, _: Faults, progress: Progress) -> None:
+        recording = progress.phase == "recording" and progress.window_fraction > 0.3
+        if progress.step == 5 and recording and not silenced:
+            assert fieldbus.canopen is not None
+            silenced.append(progress.step)
+            fieldbus.canopen.silence(1, True)
+            asyncio.get_running_loop().call_later(0.5, fieldbus.canopen.silence, 1, False)
+
+    bench, result = drive_run(store, "canopen-402", "canopen", react, link_grace_s=10.0)
+    assert isinstance(result, RunResult), result
+    (run,) = store.runs()
+    assert run.status == "completed" and silenced == [5]
+    recoveries = [e["data"]["fault"] for e in store.events(run.id) if e["kind"] == "table-link"]
+    assert recoveries and all("middle axis" in fault for fault in recoveries), recoveries
+    for slot in SERIALS:
+        assert [w.step_index for w in store.windows(run.id, slot=slot)] == list(range(1, 31))
+    assert_within_4_sigma(result, bench_truths(bench, store, run.id))

@@ -10,8 +10,8 @@ from turncal.drivers.sim import SimBench
 from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import load_profile
 from turncal.service.station.connections import StationDrivers
+from turncal.service.station.run_control import Progress, RunControl, RunHooks
 from turncal.service.station.runner import RunContext, RunError, execute_run
-from turncal.service.station.sequencer import Progress, RunControl, RunHooks
 from turncal.service.station.simulated_bench import build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest

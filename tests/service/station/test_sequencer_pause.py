@@ -21,8 +21,8 @@ from turncal.service.plans.acceptance import CheckedPlan, accept_plan
 from turncal.service.plans.profiles import RateStep
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.station.connections import StationDrivers
+from turncal.service.station.run_control import Progress, RunControl, RunHooks
 from turncal.service.station.runner import RunContext, RunError, RunResult, carry_out_run, queue_run
-from turncal.service.station.sequencer import Progress, RunControl, RunHooks
 from turncal.service.station.simulated_bench import build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest

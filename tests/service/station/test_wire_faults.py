@@ -1,4 +1,5 @@
-"""Faults on real byte streams: corrupted IMU frames, a dropped turntable link."""
+"""Faults on real byte streams: links that drop or stall, corrupted IMU frames, a jump of
+an IMU's packet counter, another unit in a slot after its link came back."""
 
 import asyncio
 from collections.abc import Callable
@@ -17,8 +18,8 @@ from turncal.service.plans.station_file import StationConfig
 from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers
 from turncal.service.station.resume import resume_run
+from turncal.service.station.run_control import Progress, RunHooks
 from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
-from turncal.service.station.sequencer import Progress, RunHooks
 from turncal.service.station.simulated_bench import bench_truths, build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
@@ -44,10 +45,11 @@ def station(
 def run_over_wire(
     store: Store,
     faults: Faults,
-    react: Callable[[SimBench, Faults, Progress], None] | None = None,
+    react: Callable[[SimServers, Faults, Progress], None] | None = None,
     link_grace_s: float = 0.5,
 ) -> tuple[SimBench, RunResult | RunError]:
-    """accel-24 + gyro-quick on two slots through the protocol servers, in one process."""
+    """accel-24 + gyro-quick on two slots through the protocol servers, in one process;
+    ``react`` sees every progress event."""
     bench = build_bench(station(SPEED), SERIALS)
 
     async def go() -> RunResult | RunError:
@@ -60,7 +62,7 @@ def run_over_wire(
                 RunContext(config, drivers, store),
                 [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()],
                 accept_plan([load_profile("accel-24"), load_profile("gyro-quick")], config),
-                RunHooks(progress=None if react is None else lambda p: react(bench, faults, p)),
+                RunHooks(progress=None if react is None else lambda p: react(servers, faults, p)),
             )
         except RunError as error:
             return error
@@ -89,7 +91,7 @@ def test_a_link_that_comes_back_within_its_grace_costs_a_window(
     completes within 4 sigma; each recovery is journaled."""
     started: list[int] = []
 
-    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
+    def react(servers: SimServers, faults: Faults, progress: Progress) -> None:
         if progress.step == 5 and progress.phase == "recording" and not started:
             started.append(progress.step)
             setattr(faults, fault, True)
@@ -133,7 +135,7 @@ def test_a_burst_of_50_corrupted_frames_is_counted_and_the_result_holds(store: S
     """50 frames in a row fail their checksum, on both IMUs, in the middle of a window."""
     bursts: list[int] = []
 
-    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
+    def react(servers: SimServers, faults: Faults, progress: Progress) -> None:
         inside = progress.phase == "recording" and 0.2 < progress.window_fraction < 0.8
         if progress.step == 5 and inside and not bursts:
             bursts.append(progress.step)
@@ -148,14 +150,62 @@ def test_a_burst_of_50_corrupted_frames_is_counted_and_the_result_holds(store: S
     assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
 
 
+def test_a_jump_of_the_imu_packet_counter_is_counted_and_the_result_holds(store: Store) -> None:
+    """The Xsens unit's PacketCounter falls 1,000 behind in the middle of a window while
+    its sample clock goes on (a counter glitch, or a reset of it): the samples are all
+    there, on the sample clock, so the window keeps them; the jump shows as lost
+    samples (the counter's own claim), and the run completes within 4 sigma."""
+    jumped: list[int] = []
+
+    def react(servers: SimServers, faults: Faults, progress: Progress) -> None:
+        inside = progress.phase == "recording" and 0.2 < progress.window_fraction < 0.8
+        if progress.step == 5 and inside and not jumped:
+            jumped.append(progress.step)
+            faults.jump_imu_counter = -1000
+
+    bench, result = run_over_wire(store, Faults(), react)
+    assert isinstance(result, RunResult), result
+    assert jumped == [5]
+    windows = store.windows(result.run_id, slot=1)
+    assert [w.step_index for w in windows] == list(range(1, 31))
+    assert sum(w.lost_samples for w in windows) >= 2**16 - 1000  # the counter wrapped
+    assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
+
+
+def test_another_unit_after_a_reconnect_fails_its_slot_alone(store: Store) -> None:
+    """Both IMU links drop for 2 s mid-window, and slot 2 comes back holding another
+    VectorNav: slot 2 fails naming both serials, its committed windows stay, and the
+    run goes on to calibrate slot 1 within 4 sigma."""
+    other = "0100054321"
+    swapped: list[int] = []
+
+    def react(servers: SimServers, faults: Faults, progress: Progress) -> None:
+        if progress.step == 5 and progress.phase == "recording" and not swapped:
+            swapped.append(progress.step)
+            servers.swap_unit(2, other)
+            faults.drop_imu_link = True
+            asyncio.get_running_loop().call_later(2.0, setattr, faults, "drop_imu_link", False)
+
+    bench, result = run_over_wire(store, Faults(), react, link_grace_s=10.0)
+    assert isinstance(result, RunResult), result
+    (run,) = store.runs()
+    assert run.status == "completed" and swapped == [5]
+    assert set(result.calibrations) == {1}
+    failed = run.slot(2)
+    assert failed.status == "failed" and other in failed.reason and SERIALS[2] in failed.reason
+    assert [w.step_index for w in store.windows(run.id, slot=2)] == [1, 2, 3, 4]
+    assert [w.step_index for w in store.windows(run.id, slot=1)] == list(range(1, 31))
+    assert_within_4_sigma(result, bench_truths(bench, store, result.run_id))
+
+
 def test_dropped_table_link_stops_the_run_and_the_table_is_stopped_on_return(
     store: Store,
 ) -> None:
     dropped: list[float] = []
 
-    def react(bench: SimBench, faults: Faults, progress: Progress) -> None:
+    def react(servers: SimServers, faults: Faults, progress: Progress) -> None:
         if progress.step == 5 and progress.phase == "recording" and not dropped:
-            dropped.append(bench.now())
+            dropped.append(servers.bench.now())
             faults.drop_table_link = True
             loop = asyncio.get_running_loop()
             loop.call_later(2.0, setattr, faults, "drop_table_link", False)
@@ -171,23 +221,26 @@ def test_dropped_table_link_stops_the_run_and_the_table_is_stopped_on_return(
     assert after[-2:] == [("run_at", (0.0, 0.0, 0.0)), ("open_interlock", ())], after
 
 
-def test_a_run_failed_on_a_dropped_link_resumes_to_an_honest_calibration(store: Store) -> None:
-    """The link comes back after 2 s; the failed run is resumed after its committed windows
-    (``turncal run --resume``'s path): they are unchanged, and every unit within 4 sigma."""
+def test_a_run_failed_on_a_30_s_stall_resumes_to_an_honest_calibration(store: Store) -> None:
+    """The table ignores every line for 30 s, beyond the 10 s grace: the run fails safe
+    naming the fault; once the table answers again the failed run is resumed after its
+    committed windows (``turncal run --resume``'s path): they are unchanged, and every
+    unit is within 4 sigma."""
     bench = build_bench(station(SPEED), SERIALS)
     faults = Faults()
-    dropped: list[int] = []
+    stalled: list[int] = []
+    stall_s = 30.0
 
     def react(progress: Progress) -> None:
-        if progress.step == 5 and progress.phase == "recording" and not dropped:
-            dropped.append(progress.step)
-            faults.drop_table_link = True
-            asyncio.get_running_loop().call_later(2.0, setattr, faults, "drop_table_link", False)
+        if progress.step == 5 and progress.phase == "recording" and not stalled:
+            stalled.append(progress.step)
+            faults.stall_table = True
+            asyncio.get_running_loop().call_later(stall_s, setattr, faults, "stall_table", False)
 
     async def go() -> tuple[list[WindowRecord], RunResult]:
         servers = SimServers(bench, faults, formats=FORMATS)
         urls = await servers.start()
-        config = station(SPEED, urls)
+        config = station(SPEED, urls, link_grace_s=10.0)
         profiles = [load_profile("accel-24"), load_profile("gyro-quick")]
         context = RunContext(config, build_drivers(config, SERIALS), store)
         try:
@@ -198,11 +251,14 @@ def test_a_run_failed_on_a_dropped_link_resumes_to_an_honest_calibration(store: 
                     accept_plan(profiles, config),
                     RunHooks(progress=react),
                 )
+            assert faults.stall_table  # failed within its grace, not at the stall's end
             (run,) = store.runs()
             assert run.status == "failed"
+            assert "did not come back within 10 s" in run.reason, run.reason
             assert all(slot.status == "failed" for slot in run.slots)
             before = store.windows(run.id)
-            await asyncio.sleep(2.5)  # the link is back
+            while faults.stall_table:  # the table answers again
+                await asyncio.sleep(0.2)
             resumed = await resume_run(context, run.id, SearchPath.of(config))
             return before, resumed
         finally:

@@ -173,8 +173,11 @@ class EventStreamSlots:
         self.limit = limit
         self._open: Counter[int] = Counter()
 
-    def check(self, principal: Principal) -> None:
-        """Raise a 429 problem when ``principal``'s key already holds ``limit`` streams."""
+    @contextmanager
+    def held(self, principal: Principal) -> Iterator[None]:
+        """Count one open stream of ``principal`` while the block runs; a 429 problem when
+        the key already holds ``limit`` (checked and counted in one step, so that streams
+        opened at once cannot all pass the check)."""
         if self._open[principal.key_id] >= self.limit:
             raise ApiProblem(
                 429,
@@ -183,10 +186,6 @@ class EventStreamSlots:
                 "([service] max_event_streams); close one first",
                 limit=self.limit,
             )
-
-    @contextmanager
-    def held(self, principal: Principal) -> Iterator[None]:
-        """Count one open stream of ``principal`` while the block runs."""
         self._open[principal.key_id] += 1
         try:
             yield

@@ -17,7 +17,6 @@ from turncal.service.api.models import ROW_ID_MAX, StartRun, WindowView
 from turncal.service.api.problems import problem_responses
 from turncal.service.station.engine import Event, RunEngine
 from turncal.service.station.run_view import RunView
-from turncal.service.store.keys import Principal
 from turncal.service.store.lifecycle import TERMINAL_STATUSES, RunStatus
 from turncal.service.store.runs import RunRequest, SlotRequest
 
@@ -189,38 +188,37 @@ async def run_stream(engine: RunEngine, run_id: int) -> AsyncIterator[ServerSent
             forwarder.cancel()
 
 
-def stream_slot(request: Request, principal: StationKey) -> tuple[EventStreamSlots, Principal]:
-    """The key's event-stream count and its principal; 429 when it holds its limit already."""
+async def stream_slot(request: Request, principal: StationKey) -> AsyncIterator[None]:
+    """One of the key's event streams, held until the response has been sent (FastAPI runs
+    a dependency's exit after a streamed response; async, so counted on the event loop);
+    429 when it holds its limit already."""
     slots: EventStreamSlots = request.app.state.event_streams
-    slots.check(principal)
-    return slots, principal
-
-
-StreamSlot = Annotated[tuple[EventStreamSlots, Principal], Depends(stream_slot)]
+    with slots.held(principal):
+        yield
 
 
 @router.get(
     "/runs/{run_id}/events",
     response_class=EventSourceResponse,
     responses=problem_responses(401, 403, 404, 422, 429),
+    dependencies=[Depends(stream_slot)],
 )
 async def run_events(
-    engine: EngineDep, slot: StreamSlot, run_id: Annotated[int, Depends(known_run)]
+    engine: EngineDep, run_id: Annotated[int, Depends(known_run)]
 ) -> AsyncIterator[ServerSentEvent]:
     """Server-Sent Events of one run: ``state`` first, then its events; ends when it ends."""
-    slots, principal = slot
-    with slots.held(principal):
-        async for message in run_stream(engine, run_id):
-            yield message
+    async for message in run_stream(engine, run_id):
+        yield message
 
 
 @router.get(
-    "/events", response_class=EventSourceResponse, responses=problem_responses(401, 403, 429)
+    "/events",
+    response_class=EventSourceResponse,
+    responses=problem_responses(401, 403, 429),
+    dependencies=[Depends(stream_slot)],
 )
-async def all_events(engine: EngineDep, slot: StreamSlot) -> AsyncIterator[ServerSentEvent]:
+async def all_events(engine: EngineDep) -> AsyncIterator[ServerSentEvent]:
     """Server-Sent Events of the whole station; never ends (keep-alive comments between)."""
-    slots, principal = slot
-    with slots.held(principal):
-        async with engine.subscribe() as events:
-            async for event in events:
-                yield event_message(event)
+    async with engine.subscribe() as events:
+        async for event in events:
+            yield event_message(event)

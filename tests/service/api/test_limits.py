@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import resource
 import socket
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -176,6 +177,27 @@ def test_each_key_holds_a_bounded_number_of_event_streams(guarded: LiveService) 
                     assert reopened.status_code == 200
                     break
             time.sleep(0.2)
+
+
+def test_streams_opened_at_once_cannot_all_pass_the_bound(guarded: LiveService) -> None:
+    """Eight streams of one key opened at the same moment: the check and the count are
+    one step, so exactly the limit (2) are admitted and the others get 429."""
+    opened = threading.Barrier(8)
+    statuses: list[int] = []
+
+    def open_one() -> None:
+        with guarded.client("station") as client:
+            opened.wait(10.0)
+            with client.stream("GET", "/api/v1/events") as stream:
+                statuses.append(stream.status_code)
+                time.sleep(1.0)  # held while the others are asked
+
+    threads = [threading.Thread(target=open_one) for _ in range(8)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(30.0)
+    assert sorted(statuses) == [200, 200] + [429] * 6, statuses
 
 
 def test_a_run_goes_on_through_hostile_requests_and_memory_stays(tmp_path: Path) -> None:

@@ -20,14 +20,13 @@ import json
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
-from http import HTTPStatus
 from typing import Any
 
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from turncal.service.api.problems import PROBLEM_MEDIA_TYPE, PROBLEM_TYPE_ROOT, ApiProblem
+from turncal.service.api.problems import PROBLEM_MEDIA_TYPE, ApiProblem, problem_body
 from turncal.service.plans.station_file import ServiceConfig
 from turncal.service.store import Store
 from turncal.service.store.keys import Principal, authenticate
@@ -66,14 +65,9 @@ def bearer_token(headers: Headers) -> str | None:
 
 async def send_problem(scope: Scope, send: Send, problem: ApiProblem) -> None:
     """Answer ``problem`` as RFC 9457 JSON, straight on the ASGI channel."""
-    body = {
-        "type": PROBLEM_TYPE_ROOT + problem.kind,
-        "title": HTTPStatus(problem.status).phrase,
-        "status": problem.status,
-        "detail": problem.detail,
-        "instance": scope["path"],
-        **problem.extensions,
-    }
+    body = problem_body(
+        problem.status, problem.kind, problem.detail, scope["path"], problem.extensions
+    )
     encoded = json.dumps(body).encode()
     headers = [
         (b"content-type", PROBLEM_MEDIA_TYPE.encode()),

@@ -59,15 +59,22 @@ def problem_response(
     **extensions: Any,
 ) -> JSONResponse:
     """The response for a problem; ``kind`` None means a plain HTTP error (``about:blank``)."""
-    body = {
+    body = problem_body(status, kind, detail, request.url.path, extensions)
+    return JSONResponse(body, status, headers=headers, media_type=PROBLEM_MEDIA_TYPE)
+
+
+def problem_body(
+    status: int, kind: str | None, detail: str, instance: str, extensions: dict[str, Any]
+) -> dict[str, Any]:
+    """An RFC 9457 problem document for a request to the path ``instance``."""
+    return {
         "type": "about:blank" if kind is None else PROBLEM_TYPE_ROOT + kind,
         "title": HTTPStatus(status).phrase,
         "status": status,
         "detail": detail,
-        "instance": request.url.path,
+        "instance": instance,
         **jsonable_encoder(extensions),
     }
-    return JSONResponse(body, status, headers=headers, media_type=PROBLEM_MEDIA_TYPE)
 
 
 def _field(location: tuple[int | str, ...]) -> str:

@@ -45,7 +45,7 @@ from turncal.service.station.run_control import (
     SlotSetup,
     Timeouts,
 )
-from turncal.service.station.step_windows import StepWindows, WindowCut
+from turncal.service.station.step_windows import MIN_COVERAGE, ShortWindow, StepWindows, WindowCut
 from turncal.service.store import Store
 
 RECOVERIES_PER_STEP = 3
@@ -166,7 +166,9 @@ class Sequencer:
         while True:
             try:
                 await self._move(step, progress, motion_timeout_s)
-                records = await self._record_checked(step, progress)
+                # The last try keeps a short window rather than fail the run over it.
+                coverage = MIN_COVERAGE if recoveries < RECOVERIES_PER_STEP else 0.0
+                records = await self._record_checked(step, progress, coverage)
                 break
             except TRANSIENT_TABLE_FAULTS as error:
                 recoveries += 1
@@ -185,6 +187,9 @@ class Sequencer:
                 self.stats.link_recoveries += 1
                 if self.hooks.table_link is not None:
                     self.hooks.table_link(str(error), down_s)
+            except ShortWindow:
+                recoveries += 1
+                self.stats.retried_windows += 1
             except WindowCut as cut:
                 recoveries += 1
                 if recoveries > RECOVERIES_PER_STEP:
@@ -219,18 +224,20 @@ class Sequencer:
             await self.table.run_at(step.rates_deg_s)
             await self._wait_motion(motion_timeout_s)
 
-    async def _record_checked(self, step: Step, progress: Progress) -> dict[int, WindowRecord]:
+    async def _record_checked(
+        self, step: Step, progress: Progress, min_coverage: float
+    ) -> dict[int, WindowRecord]:
         """The step's windows, recorded once more when a window fails its quality checks."""
 
         def header(slot: int) -> WindowHeader:
             return WindowHeader(self.run_id, slot, self._sequence, progress.profile, progress.step)
 
         try:
-            return await self.step_windows.take(step, progress, header)
+            return await self.step_windows.take(step, progress, header, min_coverage)
         except WindowQualityError:
             self.stats.retried_windows += 1
         try:
-            return await self.step_windows.take(step, progress, header)
+            return await self.step_windows.take(step, progress, header, min_coverage)
         except WindowQualityError as error:
             raise WindowQualityError(f"step {progress.step}, second try: {error}") from None
 

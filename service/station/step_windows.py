@@ -4,9 +4,10 @@ Once the step's motion is complete, the table is read at every poll while the
 IMUs stream; each slot's window begins ``settle`` (static) or ``spin_up``
 (rate) after that instant on the IMU's own sample clock and lasts the dwell.
 Each slot's samples are then reduced to its window record against the table
-readings, in a worker thread. A window that an IMU link fault cut, or that
-holds fewer than ``MIN_COVERAGE`` of its samples, raises :class:`WindowCut`:
-the sequencer takes it again.
+readings, in a worker thread. A window that an IMU link fault cut raises
+:class:`WindowCut`, one that holds fewer than ``MIN_COVERAGE`` of its samples
+:class:`ShortWindow`: the sequencer takes it again (and at its last try keeps a
+short one, whose fewer samples its sigmas already account for).
 """
 
 from __future__ import annotations
@@ -38,6 +39,10 @@ class WindowCut(Exception):
     """An IMU link fault cut the window being recorded: it is taken again."""
 
 
+class ShortWindow(WindowCut):
+    """A window holds too few of its samples (a stream that paused, a reader far behind)."""
+
+
 class StepWindows:
     """Records and reduces the windows of one step for ``slots``.
 
@@ -66,9 +71,14 @@ class StepWindows:
         self.poll_interval_s, self.window_margin_s = poll_interval_s, window_margin_s
 
     async def take(
-        self, step: Step, progress: Progress, header: Callable[[int], WindowHeader]
+        self,
+        step: Step,
+        progress: Progress,
+        header: Callable[[int], WindowHeader],
+        min_coverage: float = MIN_COVERAGE,
     ) -> dict[int, WindowRecord]:
-        """The step's window of every slot; ``header(slot)`` names each record."""
+        """The step's window of every slot; ``header(slot)`` names each record; a window
+        with fewer than ``min_coverage`` of its samples raises ShortWindow."""
         settle = step.settle_s if isinstance(step, StaticStep) else step.spin_up_s
         targets, readings = await self._record(settle, step.dwell_s, progress)
         streams = dict(self.readers.streams)  # the window's samples, whatever comes next
@@ -81,7 +91,13 @@ class StepWindows:
         kind: WindowKind = "static" if isinstance(step, StaticStep) else "rate"
         return {
             setup.slot: await self._reduce(
-                setup, streams[setup.slot], kind, targets[setup.slot], track, header(setup.slot)
+                setup,
+                streams[setup.slot],
+                kind,
+                targets[setup.slot],
+                track,
+                header(setup.slot),
+                min_coverage,
             )
             for setup in list(self.slots)
         }
@@ -142,12 +158,13 @@ class StepWindows:
         target: tuple[float, float],
         track: TableTrack,
         header: WindowHeader,
+        min_coverage: float,
     ) -> WindowRecord:
         start, end = target
         sliced = stream.window(start, end)
         expected = (end - start) * setup.rate_hz
-        if len(sliced.samples.sample_time_s) < MIN_COVERAGE * expected:
-            raise WindowCut(
+        if len(sliced.samples.sample_time_s) < min_coverage * expected:
+            raise ShortWindow(
                 f"slot {setup.slot}: {len(sliced.samples.sample_time_s)} of about "
                 f"{expected:.0f} samples in the window"
             )

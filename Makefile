@@ -37,9 +37,10 @@ lint: $(BIN)/turncal
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-# Both test tiers, the wheel test among them.
+# Both test tiers, the wheel test among them, on up to 4 workers (pytest-xdist): most tests
+# wait on simulated time, and the statistical ones hold on a loaded host.
 test: $(BIN)/turncal debian-packages lint typecheck
-	$(BIN)/pytest
+	$(BIN)/pytest -n auto --maxprocesses 4 --dist loadgroup
 
 # The fast tier only: unit and transcript tests, no processes, no browser.
 check: $(BIN)/turncal lint typecheck

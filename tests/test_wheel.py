@@ -21,7 +21,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-pytestmark = pytest.mark.system
+# One pytest-xdist worker builds the wheel once for every test here.
+pytestmark = [pytest.mark.system, pytest.mark.xdist_group("wheel")]
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND_TIMEOUT_S = 600.0  # a bound on a hung command, not a measurement

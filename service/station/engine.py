@@ -26,6 +26,7 @@ from prometheus_client import CollectorRegistry
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.records import WindowRecord
+from turncal.service.heap import trim_heap
 from turncal.service.plans.acceptance import CheckedPlan, PlanRefused, accept_plan
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import StationConfig
@@ -66,6 +67,8 @@ __all__ = [
 ]
 
 CLOSE_TIMEOUT_S = 60.0
+WRAP_UP_S = 10.0
+"""Longest wait (host s) for an ended run's wrap-up before the next start is refused busy."""
 
 
 class RunEngine:
@@ -158,7 +161,7 @@ class RunEngine:
                     if found[0] != request_hash:
                         raise IdempotencyConflict(idempotency_key, found[1])
                     return self.describe_run(found[1]), False
-            self._refuse_if_busy()
+            await self._refuse_if_busy()
             profiles = load_profiles(self.search, request.profiles)
             limits = check_part(request.part, self.search)
             check_slots(self.station, request.slots)
@@ -201,7 +204,7 @@ class RunEngine:
             return self.describe_run(run_id)
         self._require(run, "queued", "resume")
         async with self._start_lock:
-            self._refuse_if_busy()
+            await self._refuse_if_busy()
             plan = self._resumable_plan(run)
             skip = reopen_run(self.store, run_id, self._recorder(run_id), actor)
             self._launch(run_id, plan, skip_steps=skip)
@@ -258,7 +261,7 @@ class RunEngine:
         """Move one axis by ``delta_deg`` (deg) between runs, within its position limits."""
         if axis not in AXES:
             raise StartRefused("axis", axis, f"expected one of {', '.join(AXES)}")
-        self._refuse_if_busy()
+        await self._refuse_if_busy()
         limits = self.station.turntable.limits.axes()[AXES.index(axis)]
         position = self.table.state()["position_deg"]
         if position is not None and limits.position_min_deg is not None:
@@ -347,6 +350,7 @@ class RunEngine:
                 )
             if self._live is live:
                 self._live = None
+            trim_heap()  # the run's buffers are freed: their pages go back
 
     def _note_link(self, slot: int, problem: str | None) -> None:
         self._imu_health[slot] = {"connected": problem is None, "error": problem}
@@ -416,7 +420,15 @@ class RunEngine:
             raise InvalidState(run_id, run.status, action)
         return self._live
 
-    def _refuse_if_busy(self) -> None:
+    async def _refuse_if_busy(self) -> None:
+        """TableBusy while a run holds the table. A run already in a terminal state is
+        let finish its wrap-up first (a last table poll, its calibration events), so that
+        a client starting the next run the moment it sees one end is not refused."""
+        live = self._live
+        ended = live is not None and self.store.run(live.run_id).status not in ACTIVE_STATUSES
+        if live is not None and live.task is not None and ended:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(asyncio.shield(live.task), WRAP_UP_S)
         if self._live is not None:
             raise TableBusy(self._live.run_id, self.store.run(self._live.run_id).status)
         busy = self.store.running_run(self.station.name)

@@ -118,10 +118,15 @@ def read_raw(path: Path) -> RawContents:
     return RawContents(slots, len(records), good, torn)
 
 
+HASH_CHUNK_BYTES = 1 << 16
+"""Read size of ``sha256_of``: below glibc's 128 KiB mmap threshold, so that reading a
+large file does not raise the threshold and leave later buffers in the heap."""
+
+
 def sha256_of(path: Path) -> str:
     digest = hashlib.sha256()
     with path.open("rb") as stream:
-        for chunk in iter(lambda: stream.read(1 << 20), b""):
+        for chunk in iter(lambda: stream.read(HASH_CHUNK_BYTES), b""):
             digest.update(chunk)
     return digest.hexdigest()
 

@@ -15,7 +15,8 @@ from turncal.service.cli import app as command_line
 from turncal.service.store import Store
 from turncal.service.store.keys import KEY_PATTERN, Principal, authenticate, new_key
 
-pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
+# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
+pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
 
 HEALTH = "/api/v1/health"
 ROUTES = sorted(

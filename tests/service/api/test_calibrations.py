@@ -9,7 +9,8 @@ import pytest
 from tests.support.service import LiveService, assert_problem
 from turncal.service.serve import SIM_SERIALS
 
-pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
+# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
+pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
 SERIAL = SIM_SERIALS[2]
 
 

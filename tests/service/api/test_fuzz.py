@@ -31,7 +31,8 @@ from tests.support.stations import sim_station
 from turncal.service.api.app import ROUTERS
 from turncal.service.store.keys import authenticate, issue_key
 
-pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
+# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
+pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
 
 NEVER_ENDING = "GET /api/v1/events"
 FUZZED = sorted(

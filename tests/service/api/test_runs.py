@@ -29,7 +29,8 @@ from tests.support.service import (
 from turncal.service.calibration.records import WindowRecord
 from turncal.service.serve import SIM_SERIALS
 
-pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
+# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
+pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
 TRIADS = ("accel", "gyro")
 AXES = "xyz"
 

@@ -139,6 +139,26 @@ async def run_to_end(engine: RunEngine, serials: dict[int, str]) -> dict[str, An
 # -- a run ---------------------------------------------------------------------
 
 
+def test_the_next_run_starts_the_moment_the_last_one_is_seen_ended(
+    store: Store, tmp_path: Path
+) -> None:
+    """A line program that starts the next run as soon as the event stream says the last
+    one completed is not refused busy: the engine lets the ended run finish its wrap-up
+    (a last table poll, its calibration events) first."""
+
+    async def body() -> tuple[Any, Any]:
+        async with opened_engine(store, tmp_path, SERIALS) as engine:
+            async with engine.subscribe() as events:
+                first, _ = await engine.start_run(request(SERIALS), ACTOR)
+                await next_event(events, state_is("completed"))
+                second, _ = await engine.start_run(request(SERIALS), ACTOR)
+            await engine.abort(second.id, ACTOR)
+            return first, await until_ended(engine, second.id)
+
+    first, second = asyncio.run(body())
+    assert second.id == first.id + 1 and second.status == "aborted"
+
+
 def test_a_run_completes_and_every_event_is_journaled(store: Store, tmp_path: Path) -> None:
     async def body() -> tuple[dict[str, Any], bool, dict[str, Any], list[Event]]:
         async with opened_engine(store, tmp_path, SERIALS) as engine:

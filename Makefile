@@ -37,10 +37,9 @@ lint: $(BIN)/turncal
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-# Both test tiers, the wheel test among them, on up to 4 workers (pytest-xdist): most tests
-# wait on simulated time, and the statistical ones hold on a loaded host.
+# Both test tiers, the wheel test among them.
 test: $(BIN)/turncal debian-packages lint typecheck
-	$(BIN)/pytest -n auto --maxprocesses 4 --dist loadgroup
+	$(BIN)/pytest
 
 # The fast tier only: unit and transcript tests, no processes, no browser.
 check: $(BIN)/turncal lint typecheck

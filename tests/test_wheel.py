@@ -21,8 +21,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-# One pytest-xdist worker builds the wheel once for every test here.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("wheel")]
+pytestmark = pytest.mark.system
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND_TIMEOUT_S = 600.0  # a bound on a hung command, not a measurement

@@ -79,7 +79,8 @@ MISFIT_FACTOR = 10.0
 
 
 class WindowQualityError(ValueError):
-    """The measured rates do not follow the table's trajectory: the window is not usable."""
+    """The window is not usable as recorded (too few samples or table readings, or measured
+    rates that follow no trajectory): it is taken again."""
 
 
 @dataclass(frozen=True)
@@ -221,9 +222,9 @@ def reduce_window(
     """Average a window and compute the reference over exactly its samples."""
     n = len(samples.sample_time_s)
     if n < 10:
-        raise ValueError(f"window has only {n} samples")
+        raise WindowQualityError(f"window has only {n} samples")
     if len(track.host_time_s) < 2:
-        raise ValueError("window has fewer than 2 encoder readings")
+        raise WindowQualityError("window has fewer than 2 encoder readings")
     force_measured = samples.specific_force.mean(axis=0)
     rate_measured = samples.angular_rate.mean(axis=0)
     force_std = samples.specific_force.std(axis=0, ddof=1)

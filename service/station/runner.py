@@ -19,7 +19,7 @@ from pathlib import Path
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.calibrate import calibration_record
-from turncal.service.calibration.records import CalibrationRecord, SolverMode
+from turncal.service.calibration.records import CalibrationRecord, SolverMode, WindowRecord
 from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.parts import PartLimits
 from turncal.service.plans.station_file import (
@@ -238,7 +238,9 @@ async def carry_out_run(
     finally:
         if raw is not None:  # whatever happened, what arrived is kept and recorded
             store.set_run_raw(run_id, str(raw.path), raw.close())
-    result.calibrations = _solve_slots(context, run_id, [s.slot for s in sequencer.slots], recorder)
+    result.calibrations = await _solve_slots(
+        context, run_id, [s.slot for s in sequencer.slots], recorder
+    )
     run = store.run(run_id)
     result.failed_slots = {s.slot: s.reason or "failed" for s in run.slots if s.status == "failed"}
     if not result.calibrations:
@@ -351,10 +353,14 @@ def recorded_station(run: RunRecord) -> StationConfig:
     return parse_station(run.config, f"station file of run {run.id}")
 
 
-def _solve_slots(
+async def _solve_slots(
     context: RunContext, run_id: int, slots: Sequence[int], recorder: RunRecorder
 ) -> dict[int, CalibrationRecord]:
-    """Solve each slot, judge it against its part's limits, store it; a failing slot fails alone."""
+    """Solve each slot, judge it against its part's limits, store it; a failing slot fails alone.
+
+    The least squares run in a worker thread: they take seconds, and the service's
+    event loop must go on answering meanwhile. The store is read and written here.
+    """
     store = context.store
     run = store.run(run_id)
     solver = recorded_station(run).solver
@@ -362,8 +368,10 @@ def _solve_slots(
     for slot in run.slots:
         if slot.slot not in slots:
             continue
+        limits = _part_limits(slot, context.parts)
+        windows = store.windows(run.id, slot=slot.slot)
         try:
-            record = _solve_slot(store, run, slot, solver, context.parts)
+            record = await asyncio.to_thread(_solve_slot, windows, run, slot, solver, limits)
             calibrations[slot.slot] = store.add_calibration(record)
         except Exception as error:
             recorder.slot(slot.slot, "failed", f"solve failed: {type(error).__name__}: {error}")
@@ -372,13 +380,20 @@ def _solve_slots(
     return calibrations
 
 
+def _part_limits(slot: RunSlot, parts: PartLookup | None) -> PartLimits | None:
+    """The slot's part limits (None without a part, or when limits are not looked up)."""
+    return None if parts is None or not slot.part else parts(slot.part)
+
+
 def _solve_slot(
-    store: Store, run: RunRecord, slot: RunSlot, solver: SolverConfig, parts: PartLookup | None
+    windows: Sequence[WindowRecord],
+    run: RunRecord,
+    slot: RunSlot,
+    solver: SolverConfig,
+    limits: PartLimits | None,
 ) -> CalibrationRecord:
-    """One slot's calibration, with its part's stated noise and verdict (when it has a part
-    and part limits are looked up)."""
-    limits = None if parts is None or not slot.part else parts(slot.part)
-    windows = store.windows(run.id, slot=slot.slot)
+    """One slot's calibration from its windows, with its part's stated noise and verdict
+    (when it has part limits)."""
     noise = None if limits is None else limits.noise
     record = calibration_record(
         slot.serial, run.id, run.profile_hash, windows, solver.bias_drift, noise, solver.mode
@@ -411,6 +426,7 @@ def solve_run(
     for slot in run.slots:
         if counts.get(slot.slot, 0) == 0:
             continue
-        record = _solve_slot(store, run, slot, solver, parts)
+        windows = store.windows(run.id, slot=slot.slot)
+        record = _solve_slot(windows, run, slot, solver, _part_limits(slot, parts))
         calibrations[slot.slot] = store.add_calibration(record)
     return calibrations

@@ -16,8 +16,7 @@ from tests.support.dashboard import Dashboard, screenshot
 from tests.support.service import run_to_end, start_body
 from turncal.service.serve import SIM_SERIALS
 
-# The browser; one pytest-xdist worker runs the dashboard tests on their shared service, in order.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("dashboard")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 TABLET = ViewportSize(width=768, height=1024)
 RUN_TIMEOUT_MS = 90_000  # a whole run at the test speed, paused once, with margin
 STEP = re.compile(r"Step (\d+) of (\d+)")

@@ -15,8 +15,7 @@ from turncal.service.cli import app as command_line
 from turncal.service.store import Store
 from turncal.service.store.keys import KEY_PATTERN, Principal, authenticate, new_key
 
-# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 HEALTH = "/api/v1/health"
 ROUTES = sorted(

@@ -9,8 +9,7 @@ import pytest
 from tests.support.service import LiveService, assert_problem
 from turncal.service.serve import SIM_SERIALS
 
-# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SERIAL = SIM_SERIALS[2]
 
 

@@ -31,8 +31,7 @@ from tests.support.stations import sim_station
 from turncal.service.api.app import ROUTERS
 from turncal.service.store.keys import authenticate, issue_key
 
-# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 NEVER_ENDING = "GET /api/v1/events"
 FUZZED = sorted(

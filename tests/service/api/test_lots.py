@@ -12,8 +12,7 @@ from turncal.service.serve import SIM_SERIALS
 from turncal.service.store import Store
 from turncal.service.store.reviews import approval
 
-# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 SERIAL = SIM_SERIALS[1]
 LOT = "L-COMPLETED"  # the completed_run fixture's lot
 WITHIN = 5.0  # sigmas

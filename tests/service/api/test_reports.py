@@ -12,8 +12,7 @@ from tests.support.service import LiveService, assert_problem
 from turncal.service.reports import MEDIA_TYPES, ReportFormat, report_filename
 from turncal.service.sim.lot import add_simulated_lot
 
-# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 FORMATS: tuple[ReportFormat, ...] = ("html", "pdf", "csv")
 

@@ -29,8 +29,7 @@ from tests.support.service import (
 from turncal.service.calibration.records import WindowRecord
 from turncal.service.serve import SIM_SERIALS
 
-# Whole calibrations; one pytest-xdist worker runs every module of the shared service, in order.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("api-service")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 TRIADS = ("accel", "gyro")
 AXES = "xyz"
 

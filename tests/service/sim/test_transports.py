@@ -22,8 +22,7 @@ from tests.support.wire import (
     worst,
 )
 
-# Whole calibrations; one pytest-xdist worker runs them all: the last compares the others'.
-pytestmark = [pytest.mark.system, pytest.mark.xdist_group("transports")]
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 SPEED = 50.0  # the per-axis exchange and host delays scale with it; 100x was load-sensitive
 STATION = f"""

@@ -40,6 +40,12 @@ def _pause(grace_s: float) -> float:
     return min(RETRY_S, max(grace_s, 0.01) / 4)
 
 
+def _attempt_s(lost: float, grace_s: float, command_s: float) -> float:
+    """How long one reconnect may take: what is left of the grace, at least one command's
+    timeout (a CANopen table's connect alone is dozens of SDO exchanges)."""
+    return max(command_s, lost + grace_s - time.monotonic())
+
+
 async def reconnect_table(
     table: Turntable,
     fault: TurntableError,
@@ -56,7 +62,7 @@ async def reconnect_table(
         found = None
         with contextlib.suppress(*TRANSIENT_TABLE_FAULTS, TimeoutError):
             await table.close()
-            await asyncio.wait_for(table.connect(), command_s)
+            await asyncio.wait_for(table.connect(), _attempt_s(lost, grace_s, command_s))
             found = await table.status()
         if found is not None:
             if status is not None:
@@ -88,7 +94,7 @@ async def reconnect_imu(
         with contextlib.suppress(Exception):
             await imu.close()
         try:
-            async with asyncio.timeout(command_s):
+            async with asyncio.timeout(_attempt_s(lost, grace_s, command_s)):
                 await imu.connect()
                 info = await imu.identify()
         except (ImuError, OSError, TimeoutError):

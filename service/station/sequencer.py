@@ -313,4 +313,5 @@ class Sequencer:
             await asyncio.sleep(min(0.5, self.timeouts.safe_stop_retry_s / 4))
             with contextlib.suppress(TurntableError, TimeoutError):
                 await self.table.close()
-                await asyncio.wait_for(self.table.connect(), self.timeouts.command_s)
+                left_s = max(self.timeouts.command_s, deadline - time.monotonic())
+                await asyncio.wait_for(self.table.connect(), left_s)

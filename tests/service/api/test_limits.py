@@ -214,11 +214,14 @@ def test_a_run_goes_on_through_hostile_requests_and_memory_stays(tmp_path: Path)
                 raw_request(url, head("/api/v1/runs", key, Content_Length=str(HUGE)), body)
                 raw_request(url, head("/api/v1/runs", key, Content_Length=str(len(body))), body)
                 raw_request(url, head("/api/v1/runs", key, Content_Length="100"), b"{")
-            grown = resident_mb() - before
+            during = resident_mb()
+            grown = during - before
             deadline = time.monotonic() + 300.0
             while (view := line.get(f"/api/v1/runs/{run_id}").json())["status"] == "running":
                 assert time.monotonic() < deadline, view
                 time.sleep(0.5)
+            after = resident_mb()
+        print(f"resident memory {before:.1f} MB before, {during:.1f} during, {after:.1f} after")
         truth = simulator.stop()
         assert grown < 50.0, f"resident memory grew {grown:.0f} MB"
         assert view["status"] == "completed", view

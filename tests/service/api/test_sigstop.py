@@ -54,4 +54,5 @@ def test_a_service_stopped_for_two_seconds_completes_its_run(tmp_path: Path) -> 
                 (value.estimate - truths[slot][name]) / value.sigma
                 for name, value in record.params.items()
             ]
+            print(f"slot {slot}: worst |error|/sigma {np.max(np.abs(errors)):.2f}")
             assert np.max(np.abs(errors)) < 4.0, (slot, np.round(errors, 1))

@@ -3,8 +3,9 @@
 ``turncal sim`` and ``turncal serve`` run as processes of their own, as on a
 station PC. The service gets ``--runs`` calibrations of accel-24 + gyro-quick
 on two simulated units, one after the other, through its REST API. After each
-run the service's resident memory, open file descriptors and threads are read
-from /proc; at the end each run's calibrations are compared with the
+run, once the service has released the table, its resident memory (the median
+of five reads over a second), open file descriptors and threads are read from
+/proc; at the end each run's calibrations are compared with the
 simulator's truth. Prints one line per run and the growth after the first run.
 """
 
@@ -39,6 +40,16 @@ def process_figures(pid: int) -> tuple[float, int, int]:
     )
     resident_mb = int(status["VmRSS"].split()[0]) / 1024
     return resident_mb, len(os.listdir(f"/proc/{pid}/fd")), int(status["Threads"])
+
+
+def settled_figures(pid: int, reads: int = 5, apart_s: float = 0.2) -> tuple[float, int, int]:
+    """``process_figures`` with the median resident memory of a few reads ``apart_s`` apart:
+    one read can catch a passing peak (a response being built, a thread's buffers)."""
+    taken = []
+    for _ in range(reads):
+        taken.append(process_figures(pid))
+        time.sleep(apart_s)
+    return float(np.median([t[0] for t in taken])), taken[-1][1], taken[-1][2]
 
 
 def serve(station: Path, db: Path, where: dict[str, object]) -> tuple[subprocess.Popen[str], str]:
@@ -90,7 +101,9 @@ def main() -> None:
                     ):
                         time.sleep(0.2)
                     run_ids.append(run_id)
-                    figures.append(process_figures(process.pid))
+                    while client.get("/api/v1/health").json()["run_id"] is not None:
+                        time.sleep(0.1)  # the run's wrap-up (its last events, the heap trim)
+                    figures.append(settled_figures(process.pid))
                     memory, descriptors, threads = figures[-1]
                     print(
                         f"run {number + 1}: {view['status']} in {time.monotonic() - started:.1f} s;"

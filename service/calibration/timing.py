@@ -193,6 +193,10 @@ COARSE_STEP_DEG = 45.0
 COARSE_MAX_POINTS = 201
 COARSE_GAIN = 0.5
 """The grid's best offset replaces zero only when its misfit is below this share of zero's."""
+HALVINGS = 10
+"""Times a Gauss-Newton step is halved, at most, until it lowers the objective."""
+CONVERGED_SIGMAS = 0.01
+"""The fit has converged when no parameter steps by more than this share of its sigma."""
 COARSE_SAMPLES = 400
 """About this many samples of a window are enough to place the offset's basin."""
 
@@ -258,6 +262,9 @@ def estimate_time_base(
     Gauss-Newton with Gaussian priors ``0 +- prior sigma``, started at
     ``start_offset_s`` (from :func:`coarse_offset`): the phase priors are what the encoder readings
     themselves tell of each axis's angle (a zero sigma holds that phase at zero).
+    The noise variance that weighs the data against the priors is the start's, held
+    while iterating (re-estimated at every step, it made the weights chase the misfit
+    and the steps oscillate), and a step that does not lower the objective is halved.
     TimeBaseError if it has not converged after ``iterations`` steps.
     """
     measured = np.asarray(measured_rate, dtype=float)
@@ -272,29 +279,61 @@ def estimate_time_base(
         [[prior_offset_sigma_s**2, prior_scale_sigma**2], phase_sigma**2]
     )[free]
     prior_information = np.diag(1.0 / prior_variances)
-    covariance = np.diag(prior_variances)
     tau_span = float(np.max(np.abs(tau))) if n else 0.0
-    state = np.zeros(5)
-    state[0] = start_offset_s
-    for _ in range(iterations):
-        rate, angle_partials = predict(float(state[0]), float(state[1]), state[2:])
+    dof = max(3 * n - 12 - int(free.sum()), 1)
+
+    def residual_at(state: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(residual after the window's own K and b, predicted rate, angle partials)."""
+        rate, partials = predict(float(state[0]), float(state[1]), state[2:])
         basis = np.column_stack([np.ones(n), rate])
-        columns = np.column_stack(parameter_derivatives(angle_partials, rates, tau))
+        return _projector_residual(basis, measured).T.ravel(), rate, partials
+
+    def objective(state: FloatArray, residual: FloatArray, noise_variance: float) -> float:
+        prior = state[free] @ prior_information @ state[free]
+        return float(residual @ residual) / noise_variance + float(prior)
+
+    def jacobian_at(rate: FloatArray, partials: FloatArray) -> FloatArray:
+        """Derivatives of the residual with respect to the free parameters."""
+        basis = np.column_stack([np.ones(n), rate])
+        columns = np.column_stack(parameter_derivatives(partials, rates, tau))
         sensitivity = _projector_residual(basis, columns)
-        residual = _projector_residual(basis, measured).T.ravel()
-        jacobian = np.column_stack(
+        return np.column_stack(
             [sensitivity[:, 3 * k : 3 * k + 3].T.ravel() for k in np.flatnonzero(free)]
         )
+
+    def noise_and_covariance(
+        jacobian: FloatArray, residual: FloatArray
+    ) -> tuple[float, FloatArray]:
+        """The noise variance left after a linear step, and the parameters' covariance."""
         data_step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
         misfit = residual - jacobian @ data_step
-        noise_variance = float(misfit @ misfit) / max(3 * n - 12 - jacobian.shape[1], 1)
+        noise_variance = float(misfit @ misfit) / dof
+        information = jacobian.T @ jacobian / noise_variance + prior_information
+        return noise_variance, np.asarray(np.linalg.inv(information), dtype=np.float64)
+
+    state = np.zeros(5)
+    state[0] = start_offset_s
+    residual, rate, angle_partials = residual_at(state)
+    noise_variance, covariance = noise_and_covariance(jacobian_at(rate, angle_partials), residual)
+    for _ in range(iterations):
+        jacobian = jacobian_at(rate, angle_partials)
         information = jacobian.T @ jacobian / noise_variance + prior_information
         covariance = np.asarray(np.linalg.inv(information), dtype=np.float64)
         gradient = jacobian.T @ residual / noise_variance - prior_information @ state[free]
         step = np.zeros(5)
         step[free] = covariance @ gradient
-        state = state + step * _step_share(step, rates, tau_span)
-        if np.all(np.abs(step[free]) < 1e-3 * np.sqrt(np.diag(covariance))):
+        step *= _step_share(step, rates, tau_span)
+        before = objective(state, residual, noise_variance)
+        for _halving in range(HALVINGS):
+            trial = state + step
+            trial_residual, trial_rate, trial_partials = residual_at(trial)
+            if objective(trial, trial_residual, noise_variance) <= before:
+                break
+            step /= 2.0
+        else:
+            break  # no step lowers the objective: this is its minimum
+        state, residual, rate, angle_partials = trial, trial_residual, trial_rate, trial_partials
+        if np.all(np.abs(step[free]) < CONVERGED_SIGMAS * np.sqrt(np.diag(covariance))):
             break
     else:
         # Still stepping (often at the step limit) after every iteration: the table did
@@ -303,6 +342,7 @@ def estimate_time_base(
             f"time base did not converge in {iterations} steps: offset {state[0]:.4f} s, "
             f"last offset step {step[0]:.2e} s"
         )
+    _, covariance = noise_and_covariance(jacobian_at(rate, angle_partials), residual)
     full_covariance = np.zeros((5, 5))
     full_covariance[np.ix_(free, free)] = covariance
     derivatives = parameter_derivatives(angle_partials, rates, tau)  # of the last iterate

@@ -31,6 +31,12 @@ from turncal.service.station.streams import SlotStream
 MIN_COVERAGE = 0.5
 """Fewest samples a window may hold, as a fraction of its length times the output
 rate, before it is taken again (a gap alone does not spoil a window's reference)."""
+MIN_READINGS = 3
+"""Table readings a window waits for, however soon its samples are in: a slow link (a
+loaded host, drives read one after another at a high simulation speed) can take longer
+to read the table once than the IMUs take to fill the window. The table holds its
+position or rate until the next step's command, so a reading after the window's end
+still describes it."""
 INTERLOCK_POLLS = 10
 """Table readings between two looks at the interlock while a window records."""
 
@@ -133,7 +139,8 @@ class StepWindows:
                 if s.slot in targets
                 for start in [targets[s.slot][0]]
             ]
-            if all(s.slot in targets for s in self.slots) and min(fractions) >= 1.0:
+            complete = all(s.slot in targets for s in self.slots) and min(fractions) >= 1.0
+            if complete and len(readings) >= MIN_READINGS:
                 if (await self._status()).interlock_fault:  # however few polls the window had
                     raise InterlockFault("interlock fault during a window")
                 break

@@ -26,12 +26,12 @@ from prometheus_client import CollectorRegistry
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.records import WindowRecord
-from turncal.service.heap import trim_heap
 from turncal.service.plans.acceptance import CheckedPlan, PlanRefused, accept_plan
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import StationConfig
 from turncal.service.station.connections import StationDrivers
 from turncal.service.station.events import Event, EventHub
+from turncal.service.station.heap import trim_heap
 from turncal.service.station.metrics import EngineMetrics
 from turncal.service.station.recorder import RunRecorder
 from turncal.service.station.requests import (

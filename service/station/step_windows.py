@@ -81,7 +81,7 @@ class StepWindows:
         step: Step,
         progress: Progress,
         header: Callable[[int], WindowHeader],
-        min_coverage: float = MIN_COVERAGE,
+        min_coverage: float,
     ) -> dict[int, WindowRecord]:
         """The step's window of every slot; ``header(slot)`` names each record; a window
         with fewer than ``min_coverage`` of its samples raises ShortWindow."""

@@ -169,7 +169,7 @@ Prediction = Callable[[float, float, FloatArray], tuple[FloatArray, FloatArray]]
 each axis angle (3, n, 3), per degree)."""
 
 
-def _projector_residual(basis: FloatArray, columns: FloatArray) -> FloatArray:
+def projector_residual(basis: FloatArray, columns: FloatArray) -> FloatArray:
     """Residual of each column of ``columns`` after least squares on ``basis``."""
     coefficients = np.linalg.lstsq(basis, columns, rcond=None)[0]
     result: FloatArray = columns - basis @ coefficients
@@ -223,7 +223,7 @@ def coarse_offset(
     ones = np.ones(len(measured))
     misfits = []
     for offset in offsets:
-        residual = _projector_residual(
+        residual = projector_residual(
             np.column_stack([ones, rate_at_offset(float(offset))]), measured
         )
         misfits.append(float(np.sum(residual**2)))
@@ -286,7 +286,7 @@ def estimate_time_base(
         """(residual after the window's own K and b, predicted rate, angle partials)."""
         rate, partials = predict(float(state[0]), float(state[1]), state[2:])
         basis = np.column_stack([np.ones(n), rate])
-        return _projector_residual(basis, measured).T.ravel(), rate, partials
+        return projector_residual(basis, measured).T.ravel(), rate, partials
 
     def objective(state: FloatArray, residual: FloatArray, noise_variance: float) -> float:
         prior = state[free] @ prior_information @ state[free]
@@ -296,7 +296,7 @@ def estimate_time_base(
         """Derivatives of the residual with respect to the free parameters."""
         basis = np.column_stack([np.ones(n), rate])
         columns = np.column_stack(parameter_derivatives(partials, rates, tau))
-        sensitivity = _projector_residual(basis, columns)
+        sensitivity = projector_residual(basis, columns)
         return np.column_stack(
             [sensitivity[:, 3 * k : 3 * k + 3].T.ravel() for k in np.flatnonzero(free)]
         )

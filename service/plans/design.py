@@ -7,12 +7,15 @@ Rows come from the kinematics of the planned steps (never from nominal
 numbers); predicted window noise is ``density / sqrt(dwell)`` from the IMU's
 noise spec. Report units: accel bias mg, gyro bias deg/h, K ppm (diagonal), mrad (off-diagonal).
 
-Both solver modes are predicted. For the samples mode each planned rate window
-is sampled at ``PREDICTION_RATE_HZ`` along its commanded trajectory, with the
-white noise that the density gives at that rate, and solved for K, b and each
-window's time offset and clock scale (``calibration/samples_solver.py``); the
-table axes' phases are taken as known (a single-frame read; drives read one
-after another add a little).
+Both solver modes are predicted. Each planned rate window is sampled at
+``PREDICTION_RATE_HZ`` along its commanded trajectory, with the white noise that
+the density gives at that rate. The windows mode adds to each mean the sigma its
+reference gets from the window's own time-base fit (offset and clock scale);
+the samples mode solves K, b and each window's time offset and clock scale
+jointly (``calibration/samples_solver.py``). The table axes' phases are taken
+as known (a single-frame read; drives read one after another add a little), and
+the time offset's prior is a station's few milliseconds: a simulated bench run
+faster than real time has a wider clock spread in table seconds.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from turncal.service.calibration.solver import (
     parameter_covariance,
     parameter_names,
 )
-from turncal.service.calibration.timing import PRIOR_SCALE_SIGMA
+from turncal.service.calibration.timing import PRIOR_SCALE_SIGMA, projector_residual
 from turncal.service.calibration.units import report_scale
 from turncal.service.plans.profiles import (
     Profile,
@@ -123,24 +126,61 @@ def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> 
     return np.asarray(rate.mean(axis=0), dtype=np.float64)
 
 
-def _planned_moments(table: _PlannedTable, step: RateStep, density: float) -> RateMoments:
-    """The centred samples a planned rate window would give (rad/s, body axes)."""
-    geometry = table.geometry
-    count = max(2001, int(step.dwell_s * PREDICTION_RATE_HZ))
-    time, angles = _window_angles(step, table.accel_limit, count)
-    gimbal = geometry.gimbal_angles_rad(angles)
-    gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
-    table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rates)
-    attitude = kinematics.C_nb(geometry, gimbal)
-    rate = kinematics.angular_rate_reference(attitude, table.earth, table_rate)
-    derivative = np.gradient(rate, time, axis=0)
-    columns = np.zeros((count, 3, 5))
-    columns[:, :, 0] = derivative
-    columns[:, :, 1] = derivative * (time - time.mean())[:, None]
-    prior = np.array([PREDICTED_OFFSET_PRIOR_S, PRIOR_SCALE_SIGMA, 0.0, 0.0, 0.0])
-    sample_rate = (count - 1) / step.dwell_s
-    rotation = float(np.deg2rad(np.max(np.abs(step.rates_deg_s[1:]))))
-    return planned_moments(rate, columns, time, prior, density**2 * sample_rate, rotation)
+@dataclass(frozen=True)
+class _PlannedWindow:
+    """A planned rate window sampled along its commanded trajectory: the reference rate
+    (n, 3; rad/s, IMU axes), its time-base columns (n, 3, 5: offset, scale, three phases),
+    sample times (s), the time base's prior 1-sigma (5,; 0 held), the white noise variance
+    per sample (rad^2/s^2) and the fastest turn of the reference (rad/s)."""
+
+    rate: FloatArray
+    columns: FloatArray
+    time: FloatArray
+    prior: FloatArray
+    white_variance: float
+    rotation: float
+
+    @classmethod
+    def of(cls, table: _PlannedTable, step: RateStep, density: float) -> _PlannedWindow:
+        geometry = table.geometry
+        count = max(2001, int(step.dwell_s * PREDICTION_RATE_HZ))
+        time, angles = _window_angles(step, table.accel_limit, count)
+        gimbal = geometry.gimbal_angles_rad(angles)
+        gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
+        table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rates)
+        attitude = kinematics.C_nb(geometry, gimbal)
+        rate = kinematics.angular_rate_reference(attitude, table.earth, table_rate)
+        derivative = np.gradient(rate, time, axis=0)
+        columns = np.zeros((count, 3, 5))
+        columns[:, :, 0] = derivative
+        columns[:, :, 1] = derivative * (time - time.mean())[:, None]
+        prior = np.array([PREDICTED_OFFSET_PRIOR_S, PRIOR_SCALE_SIGMA, 0.0, 0.0, 0.0])
+        sample_rate = (count - 1) / step.dwell_s
+        rotation = float(np.deg2rad(np.max(np.abs(step.rates_deg_s[1:]))))
+        return cls(rate, columns, time, prior, density**2 * sample_rate, rotation)
+
+    def moments(self) -> RateMoments:
+        """The centred samples this window would give (for the samples mode)."""
+        return planned_moments(
+            self.rate, self.columns, self.time, self.prior, self.white_variance, self.rotation
+        )
+
+    def reference_variance(self) -> FloatArray:
+        """Variance (rad^2/s^2, IMU axes) of this window mean's reference from the window's
+        own time-base fit (as ``estimate_time_base`` fits it: the measured rates against the
+        reference, each axis's affine map projected out), which the windows mode adds to the
+        mean's noise."""
+        free = np.flatnonzero(self.prior > 0.0)
+        basis = np.column_stack([np.ones(len(self.time)), self.rate])
+        jacobian = np.column_stack(
+            [projector_residual(basis, self.columns[:, :, k]).T.ravel() for k in free]
+        )
+        information = jacobian.T @ jacobian / self.white_variance
+        information += np.diag(1.0 / self.prior[free] ** 2)
+        covariance = np.linalg.inv(information)
+        sensitivity = self.columns[:, :, free].mean(axis=0)
+        variance: FloatArray = np.einsum("ai,ij,aj->a", sensitivity, covariance, sensitivity)
+        return variance
 
 
 Row = tuple[FloatArray, float, float, RateStep | None]
@@ -220,22 +260,32 @@ def _triad(triad: str, rows: list[Row], density: float, station: StationConfig) 
         sigma = _report(triad, np.full(3, standard[0]), K_sigma)
         samples_sigma = sigma
         if triad == "gyro":
-            samples_sigma = _report(triad, *_samples_sigma(rows, density, station, time))
+            windows_mode, samples_mode = _gyro_sigmas(rows, density, station, time)
+            sigma, samples_sigma = _report(triad, *windows_mode), _report(triad, *samples_mode)
     condition = design_condition(reference / unit)
     return TriadDesign(len(rows), rank, condition, sigma, samples_sigma)
 
 
-def _samples_sigma(
+def _gyro_sigmas(
     rows: list[Row], density: float, station: StationConfig, time: FloatArray | None
-) -> tuple[FloatArray, FloatArray]:
-    """Predicted b and K sigmas of the gyro in the samples mode (SI units)."""
+) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray]]:
+    """Predicted gyro b and K sigmas (SI units) in the windows mode (each rate window's
+    mean with its time base's reference sigma) and in the samples mode."""
     table = _PlannedTable.of(station)
-    moments = [
-        None if step is None else _planned_moments(table, step, density) for _, _, _, step in rows
+    windows = [
+        None if step is None else _PlannedWindow.of(table, step, density) for _, _, _, step in rows
     ]
     reference = np.array([row[0] for row in rows])
     error = np.repeat((density / np.sqrt([row[1] for row in rows]))[:, None], 3, axis=1)
-    return predicted_sigma(reference, error, moments, time)
+    with_time_base = np.array(
+        [
+            e if window is None else np.sqrt(e**2 + window.reference_variance())
+            for e, window in zip(error, windows, strict=True)
+        ]
+    )
+    windows_mode = predicted_sigma(reference, with_time_base, [None] * len(rows), time)
+    moments = [None if window is None else window.moments() for window in windows]
+    return windows_mode, predicted_sigma(reference, error, moments, time)
 
 
 def check_plan(

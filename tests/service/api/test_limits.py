@@ -232,4 +232,5 @@ def test_a_run_goes_on_through_hostile_requests_and_memory_stays(tmp_path: Path)
                 (value.estimate - truths[slot][name]) / value.sigma
                 for name, value in record.params.items()
             ]
+            print(f"slot {slot}: worst |error|/sigma {np.max(np.abs(errors)):.2f}")
             assert np.max(np.abs(errors)) < 4.0, (slot, np.round(errors, 1))

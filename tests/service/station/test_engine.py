@@ -472,12 +472,16 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> CalibrationRecord:
 
 
 def assert_agrees(calibration: CalibrationRecord, reference: CalibrationRecord) -> None:
-    """Every parameter within 4 combined sigmas of the reference's."""
+    """Every parameter within 4 combined sigmas of the reference's (the worst is printed)."""
     assert set(calibration.params) == set(reference.params)
-    for name, value in calibration.params.items():
-        other = reference.params[name]
-        combined = math.hypot(value.sigma, other.sigma)
-        assert abs(value.estimate - other.estimate) <= 4 * combined, name
+    differences = {
+        name: abs(value.estimate - reference.params[name].estimate)
+        / math.hypot(value.sigma, reference.params[name].sigma)
+        for name, value in calibration.params.items()
+    }
+    worst = max(differences, key=differences.__getitem__)
+    print(f"worst |difference|/combined sigma {differences[worst]:.2f} ({worst})")
+    assert differences[worst] <= 4.0, (worst, differences[worst])
 
 
 async def resume_to_end(store: Store, folder: Path, run_id: int) -> tuple[list[int], str]:

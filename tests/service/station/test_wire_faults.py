@@ -128,6 +128,7 @@ def test_one_percent_corrupted_frames_are_counted_and_the_result_holds(store: St
         f"{slot}:{name}" for slot, record in result.calibrations.items() for name in record.params
     ]
     worst = int(np.argmax(np.abs(errors)))
+    print(f"worst |error|/sigma {abs(errors[worst]):.2f} ({names[worst]})")
     assert abs(errors[worst]) < 4.0, (names[worst], errors[worst])
 
 

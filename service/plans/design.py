@@ -14,8 +14,11 @@ reference gets from the window's own time-base fit (offset and clock scale);
 the samples mode solves K, b and each window's time offset and clock scale
 jointly (``calibration/samples_solver.py``). The table axes' phases are taken
 as known (a single-frame read; drives read one after another add a little), and
-the time offset's prior is a station's few milliseconds: a simulated bench run
-faster than real time has a wider clock spread in table seconds.
+the time offset's prior is the host's few milliseconds of latency spread or the
+slowest slot's sample period, whichever is larger, as the clock map makes it (a
+simulated bench run faster than real time can have a wider spread in table
+seconds). A rate step's window starts ``spin_up_s`` after its last axis is at
+rate; the faster-ramping axes have turned at their rates meanwhile.
 """
 
 from __future__ import annotations
@@ -54,7 +57,8 @@ PREDICTION_RATE_HZ = 50.0
 """Sample rate of a planned rate window's predicted samples (the information does not
 depend on it: the per-sample variance grows with it)."""
 PREDICTED_OFFSET_PRIOR_S = 0.005
-"""Prior 1-sigma of a planned window's time offset (a window's clock spread is milliseconds)."""
+"""Prior 1-sigma of a planned window's time offset from the host's arrival latencies (a
+few milliseconds); the clock map never claims less than one sample period."""
 
 
 class NoiseSpecError(ValueError):
@@ -108,17 +112,23 @@ class PlanCheck:
 
 
 def _window_angles(
-    step: RateStep, accel_deg_s2: float, count: int
+    step: RateStep, accel_deg_s2: FloatArray, count: int
 ) -> tuple[FloatArray, FloatArray]:
-    """Times (count,) from the window's start (s) and axis angles (count, 3) in degrees."""
+    """Times (count,) from the window's start (s) and axis angles (count, 3) in degrees.
+
+    Each axis ramps to its rate at its own acceleration limit ``accel_deg_s2`` (3,);
+    the motion is complete when the last axis is at its rate, so the others have
+    turned at their rates meanwhile; the window begins ``spin_up_s`` later."""
     rates = np.asarray(step.rates_deg_s)
+    ramp_s = np.abs(rates) / accel_deg_s2
     ramp_travel = np.sign(rates) * rates**2 / (2 * accel_deg_s2)
-    window_start = np.asarray(step.start_deg) + ramp_travel + rates * step.spin_up_s
+    at_rates = ramp_travel + rates * (ramp_s.max() - ramp_s)
+    window_start = np.asarray(step.start_deg) + at_rates + rates * step.spin_up_s
     time = np.linspace(0.0, step.dwell_s, count)
     return time, window_start + np.outer(time, rates)
 
 
-def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> FloatArray:
+def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: FloatArray) -> FloatArray:
     """Mean table rate over the planned window (rad/s, body), from the start angles."""
     _, angles = _window_angles(step, accel_deg_s2, 2001)
     gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
@@ -127,12 +137,14 @@ def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: float) -> 
 
 
 @dataclass(frozen=True)
-class _PlannedWindow:
-    """A planned rate window sampled along its commanded trajectory: the reference rate
-    (n, 3; rad/s, IMU axes), its time-base columns (n, 3, 5: offset, scale, three phases),
-    sample times (s), the time base's prior 1-sigma (5,; 0 held), the white noise variance
-    per sample (rad^2/s^2) and the fastest turn of the reference (rad/s)."""
+class PlannedWindow:
+    """A planned rate window sampled along its commanded trajectory: the axis angles
+    (n, 3; deg), the reference rate (n, 3; rad/s, IMU axes), its time-base columns (n, 3,
+    5: offset, scale, three phases), sample times (s), the time base's prior 1-sigma (5,;
+    0 held), the white noise variance per sample (rad^2/s^2) and the fastest turn of the
+    reference (rad/s)."""
 
+    angles_deg: FloatArray
     rate: FloatArray
     columns: FloatArray
     time: FloatArray
@@ -141,10 +153,10 @@ class _PlannedWindow:
     rotation: float
 
     @classmethod
-    def of(cls, table: _PlannedTable, step: RateStep, density: float) -> _PlannedWindow:
+    def of(cls, table: PlannedTable, step: RateStep, density: float) -> PlannedWindow:
         geometry = table.geometry
         count = max(2001, int(step.dwell_s * PREDICTION_RATE_HZ))
-        time, angles = _window_angles(step, table.accel_limit, count)
+        time, angles = _window_angles(step, table.accel_limits, count)
         gimbal = geometry.gimbal_angles_rad(angles)
         gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
         table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rates)
@@ -154,10 +166,10 @@ class _PlannedWindow:
         columns = np.zeros((count, 3, 5))
         columns[:, :, 0] = derivative
         columns[:, :, 1] = derivative * (time - time.mean())[:, None]
-        prior = np.array([PREDICTED_OFFSET_PRIOR_S, PRIOR_SCALE_SIGMA, 0.0, 0.0, 0.0])
+        prior = np.array([table.offset_prior_s, PRIOR_SCALE_SIGMA, 0.0, 0.0, 0.0])
         sample_rate = (count - 1) / step.dwell_s
         rotation = float(np.deg2rad(np.max(np.abs(step.rates_deg_s[1:]))))
-        return cls(rate, columns, time, prior, density**2 * sample_rate, rotation)
+        return cls(angles, rate, columns, time, prior, density**2 * sample_rate, rotation)
 
     def moments(self) -> RateMoments:
         """The centred samples this window would give (for the samples mode)."""
@@ -188,21 +200,25 @@ Row = tuple[FloatArray, float, float, RateStep | None]
 
 
 @dataclass(frozen=True)
-class _PlannedTable:
+class PlannedTable:
     """What the planned kinematics need of a station: geometry, the Earth rate (rad/s,
-    ENU), the slowest axis's acceleration limit (deg/s^2)."""
+    ENU), each axis's acceleration limit (3,; deg/s^2) and the prior 1-sigma of a
+    window's time offset (s): the host's latency spread or the slowest slot's sample
+    period, whichever is larger (as ``timing.ClockMap`` makes it)."""
 
     geometry: Geometry
     earth: FloatArray
-    accel_limit: float
+    accel_limits: FloatArray
+    offset_prior_s: float
 
     @classmethod
-    def of(cls, station: StationConfig) -> _PlannedTable:
+    def of(cls, station: StationConfig) -> PlannedTable:
         table = station.turntable
         return cls(
             Geometry(table.geometry, (table.signs[0], table.signs[1], table.signs[2])),
             kinematics.earth_rate_local(station.site.latitude_deg),
-            min(axis.accel_max_deg_s2 for axis in table.limits.axes()),
+            np.array([axis.accel_max_deg_s2 for axis in table.limits.axes()]),
+            max([PREDICTED_OFFSET_PRIOR_S] + [1.0 / slot.rate_hz for slot in station.slot]),
         )
 
 
@@ -212,8 +228,8 @@ def planned_rows(
     """The planned rows of the accel and the gyro triads: (reference in SI units, dwell s,
     predicted window mid time s), from the kinematics of the planned steps."""
     table = station.turntable
-    planned = _PlannedTable.of(station)
-    geometry, earth, accel_limit = planned.geometry, planned.earth, planned.accel_limit
+    planned = PlannedTable.of(station)
+    geometry, earth, accel_limits = planned.geometry, planned.earth, planned.accel_limits
     g = g_local(station.site)
     accel_rows: list[Row] = []
     gyro_rows: list[Row] = []
@@ -229,7 +245,7 @@ def planned_rows(
                 accel_rows.append((force, step.dwell_s, middle, None))
                 gyro_rows.append((attitude.T @ earth, step.dwell_s, middle, None))
             else:
-                table_rate = _mean_body_rate(geometry, step, accel_limit)
+                table_rate = _mean_body_rate(geometry, step, accel_limits)
                 start = kinematics.C_nb(geometry, geometry.gimbal_angles_rad(step.start_deg))
                 gyro_rows.append((start.T @ earth + table_rate, step.dwell_s, middle, step))
     return accel_rows, gyro_rows
@@ -271,9 +287,9 @@ def _gyro_sigmas(
 ) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray]]:
     """Predicted gyro b and K sigmas (SI units) in the windows mode (each rate window's
     mean with its time base's reference sigma) and in the samples mode."""
-    table = _PlannedTable.of(station)
+    table = PlannedTable.of(station)
     windows = [
-        None if step is None else _PlannedWindow.of(table, step, density) for _, _, _, step in rows
+        None if step is None else PlannedWindow.of(table, step, density) for _, _, _, step in rows
     ]
     reference = np.array([row[0] for row in rows])
     error = np.repeat((density / np.sqrt([row[1] for row in rows]))[:, None], 3, axis=1)

@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
+import numpy as np
 import pytest
 
+from turncal.service.calibration import kinematics
+from turncal.service.calibration.timing import PRIOR_SCALE_SIGMA, estimate_time_base
 from turncal.service.plans.acceptance import PlanRefused, accept_plan
-from turncal.service.plans.design import PlanCheck, check_plan
+from turncal.service.plans.design import (
+    NoiseSpec,
+    PlanCheck,
+    PlannedTable,
+    PlannedWindow,
+    check_plan,
+)
 from turncal.service.plans.parts import PartLimits
-from turncal.service.plans.profiles import Profile, parse_profile
+from turncal.service.plans.profiles import Profile, RateStep, parse_profile
 from turncal.service.plans.search_path import SearchPath
 from turncal.service.plans.station_file import default_sim_station
 from turncal.service.plans.targets import BIAS_FACTOR, PAPER_PLANS, compare
@@ -91,3 +101,52 @@ def test_limits_are_judged_at_the_noise_the_part_states() -> None:
     assert stated is not None
     ratio = predicted.sigma["gyro.K.xx"] / default.sigma["gyro.K.xx"]
     assert ratio == pytest.approx(stated / (0.005 * 3.141592653589793 / 180.0), rel=1e-6)
+
+
+@pytest.mark.parametrize("step_index", [1, 4], ids=["40-deg-s", "160-deg-s"])
+def test_a_planned_mean_reference_sigma_is_the_spread_of_the_time_base_fit(
+    step_index: int,
+) -> None:
+    """The windows mode's predicted reference sigma of one planned rate window of
+    gyro-quick against the real estimator: 200 windows with white noise at the plan's
+    density and true offsets and clock scales drawn from the priors, each fitted by
+    ``estimate_time_base``; the spread of the mean reference's error agrees with the
+    prediction within 20 % per axis (the spread of 200 draws is known to about 5 %)."""
+    table = PlannedTable.of(STATION)
+    step = SEARCH.profile("gyro-quick").steps[step_index]
+    assert isinstance(step, RateStep)
+    window = PlannedWindow.of(table, step, NoiseSpec().gyro_dps * np.pi / 180.0)
+    rates = np.asarray(step.rates_deg_s, dtype=float)
+    tau = window.time - window.time.mean()
+    geometry = table.geometry
+    gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(rates), window.angles_deg.shape)
+
+    def rate_at(angles: np.ndarray) -> np.ndarray:
+        gimbal = geometry.gimbal_angles_rad(angles)
+        table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rates)
+        attitude = kinematics.C_nb(geometry, gimbal)
+        return kinematics.angular_rate_reference(attitude, table.earth, table_rate)
+
+    def angles_at(offset_s: float, scale: float, phase_deg: np.ndarray) -> np.ndarray:
+        return window.angles_deg + phase_deg + np.outer(offset_s + scale * tau, rates)
+
+    def predict(offset_s: float, scale: float, phase_deg: np.ndarray) -> tuple[Any, Any]:
+        angles = angles_at(offset_s, scale, phase_deg)
+        rate = rate_at(angles)
+        shift = 1e-4  # deg
+        partials = np.stack([(rate_at(angles + d) - rate) / shift for d in np.eye(3) * shift])
+        return rate, partials
+
+    random = np.random.default_rng(11)
+    errors = []
+    for _ in range(200):
+        offset = random.normal(0.0, table.offset_prior_s)
+        scale = random.normal(0.0, PRIOR_SCALE_SIGMA)
+        truth = rate_at(angles_at(offset, scale, np.zeros(3)))
+        measured = truth + random.normal(0.0, np.sqrt(window.white_variance), truth.shape)
+        fit = estimate_time_base(measured, tau, rates, predict, table.offset_prior_s, np.zeros(3))
+        estimated = rate_at(angles_at(fit.offset_s, fit.scale, np.zeros(3)))
+        errors.append(estimated.mean(axis=0) - truth.mean(axis=0))
+    ratio = np.std(errors, axis=0) / np.sqrt(window.reference_variance())
+    print(f"measured spread over predicted sigma, x y z: {np.round(ratio, 3)}")
+    assert np.all((ratio > 0.8) & (ratio < 1.2)), np.round(ratio, 3)

@@ -10,7 +10,7 @@ shift, a clock-rate error and a small phase per axis (:func:`estimate_time_base`
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -169,11 +169,23 @@ Prediction = Callable[[float, float, FloatArray], tuple[FloatArray, FloatArray]]
 each axis angle (3, n, 3), per degree)."""
 
 
-def projector_residual(basis: FloatArray, columns: FloatArray) -> FloatArray:
+def _projector_residual(basis: FloatArray, columns: FloatArray) -> FloatArray:
     """Residual of each column of ``columns`` after least squares on ``basis``."""
     coefficients = np.linalg.lstsq(basis, columns, rcond=None)[0]
     result: FloatArray = columns - basis @ coefficients
     return result
+
+
+def time_base_jacobian(
+    basis: FloatArray, derivatives: Sequence[FloatArray], free: NDArray[np.bool_]
+) -> FloatArray:
+    """Derivatives (3 n, free count) of a window's residual, after each axis's affine map
+    on ``basis`` (n, 4: one, the predicted rate), with respect to its free time-base
+    parameters; ``derivatives`` are the predicted rate's (n, 3) for each of the five."""
+    sensitivity = _projector_residual(basis, np.column_stack(derivatives))
+    return np.column_stack(
+        [sensitivity[:, 3 * k : 3 * k + 3].T.ravel() for k in np.flatnonzero(free)]
+    )
 
 
 def parameter_derivatives(
@@ -223,7 +235,7 @@ def coarse_offset(
     ones = np.ones(len(measured))
     misfits = []
     for offset in offsets:
-        residual = projector_residual(
+        residual = _projector_residual(
             np.column_stack([ones, rate_at_offset(float(offset))]), measured
         )
         misfits.append(float(np.sum(residual**2)))
@@ -286,20 +298,15 @@ def estimate_time_base(
         """(residual after the window's own K and b, predicted rate, angle partials)."""
         rate, partials = predict(float(state[0]), float(state[1]), state[2:])
         basis = np.column_stack([np.ones(n), rate])
-        return projector_residual(basis, measured).T.ravel(), rate, partials
+        return _projector_residual(basis, measured).T.ravel(), rate, partials
 
     def objective(state: FloatArray, residual: FloatArray, noise_variance: float) -> float:
         prior = state[free] @ prior_information @ state[free]
         return float(residual @ residual) / noise_variance + float(prior)
 
     def jacobian_at(rate: FloatArray, partials: FloatArray) -> FloatArray:
-        """Derivatives of the residual with respect to the free parameters."""
         basis = np.column_stack([np.ones(n), rate])
-        columns = np.column_stack(parameter_derivatives(partials, rates, tau))
-        sensitivity = projector_residual(basis, columns)
-        return np.column_stack(
-            [sensitivity[:, 3 * k : 3 * k + 3].T.ravel() for k in np.flatnonzero(free)]
-        )
+        return time_base_jacobian(basis, parameter_derivatives(partials, rates, tau), free)
 
     def noise_and_covariance(
         jacobian: FloatArray, residual: FloatArray

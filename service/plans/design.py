@@ -39,7 +39,7 @@ from turncal.service.calibration.solver import (
     parameter_covariance,
     parameter_names,
 )
-from turncal.service.calibration.timing import PRIOR_SCALE_SIGMA, projector_residual
+from turncal.service.calibration.timing import PRIOR_SCALE_SIGMA, time_base_jacobian
 from turncal.service.calibration.units import report_scale
 from turncal.service.plans.profiles import (
     Profile,
@@ -182,11 +182,10 @@ class PlannedWindow:
         own time-base fit (as ``estimate_time_base`` fits it: the measured rates against the
         reference, each axis's affine map projected out), which the windows mode adds to the
         mean's noise."""
-        free = np.flatnonzero(self.prior > 0.0)
+        free = self.prior > 0.0
         basis = np.column_stack([np.ones(len(self.time)), self.rate])
-        jacobian = np.column_stack(
-            [projector_residual(basis, self.columns[:, :, k]).T.ravel() for k in free]
-        )
+        derivatives = [self.columns[:, :, k] for k in range(self.columns.shape[2])]
+        jacobian = time_base_jacobian(basis, derivatives, free)
         information = jacobian.T @ jacobian / self.white_variance
         information += np.diag(1.0 / self.prior[free] ** 2)
         covariance = np.linalg.inv(information)
@@ -270,14 +269,13 @@ def _triad(triad: str, rows: list[Row], density: float, station: StationConfig) 
     sigma: dict[str, float] = {}
     samples_sigma: dict[str, float] = {}
     design = design_matrix(reference, time)
-    if rank == 4 and len(rows) > design.shape[1]:
+    if rank == 4 and len(rows) > design.shape[1] and triad == "gyro":
+        windows_mode, samples_mode = _gyro_sigmas(rows, density, station, time)
+        sigma, samples_sigma = _report(triad, *windows_mode), _report(triad, *samples_mode)
+    elif rank == 4 and len(rows) > design.shape[1]:  # static windows only: one mode
         standard = np.sqrt(parameter_covariance(design, dwell / density**2).diagonal())
         K_sigma = np.broadcast_to(standard[-3:], (3, 3))
-        sigma = _report(triad, np.full(3, standard[0]), K_sigma)
-        samples_sigma = sigma
-        if triad == "gyro":
-            windows_mode, samples_mode = _gyro_sigmas(rows, density, station, time)
-            sigma, samples_sigma = _report(triad, *windows_mode), _report(triad, *samples_mode)
+        sigma = samples_sigma = _report(triad, np.full(3, standard[0]), K_sigma)
     condition = design_condition(reference / unit)
     return TriadDesign(len(rows), rank, condition, sigma, samples_sigma)
 

@@ -1,16 +1,18 @@
 """From committed windows to a calibration of one unit.
 
-Accelerometer rows come from static windows only (a rotating window adds the
-lever-arm terms to the specific force); gyro rows come from every window, with
-the reference's own timing sigma added to the measured standard error. With
+In the windows mode accelerometer rows come from static windows only (a
+rotating window's specific force has the lever-arm terms, whose error a mean
+cannot tell from K); gyro rows come from every window, with the reference's own
+timing sigma added to the measured standard error. With
 ``bias_drift`` (and window times recorded) each triad's bias may drift
-linearly; the bias then refers to the mean time of that triad's windows.
+linearly; the bias then refers to the mean time of that triad's windows (the
+accelerometer's static windows in either mode).
 
 The solver ``mode`` is "windows" (the window means alone, the paper's method)
-or "samples": the gyro triad then also uses every sample of its rate windows
-(``samples_solver.py``); the accelerometer triad is solved from its static
-windows as in the windows mode (a rotating window's specific force needs the
-slot's lever arm, which is not estimated yet).
+or "samples": each triad then also uses every sample of its rate windows
+(``samples_solver.py``), the accelerometer's with the slot's lever-arm error
+estimated jointly (its rate windows recorded before their accelerometer moments
+were are left out).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from turncal.service.calibration.records import (
 )
 from turncal.service.calibration.samples_solver import solve_samples
 from turncal.service.calibration.solver import (
+    AXIS_NAMES,
     SOLVER_VERSION,
     SolverError,
     TriadSolution,
@@ -70,15 +73,23 @@ class TriadRows:
         return times - half, times + half
 
 
-def triad_rows(windows: Sequence[WindowRecord], triad: str) -> TriadRows:
-    """Select and stack the rows of ``triad`` ("accel" or "gyro")."""
+def _uses(window: WindowRecord, triad: str, mode: SolverMode) -> bool:
+    """Whether ``triad`` is solved from ``window`` in ``mode``."""
+    if triad == "gyro" or window.kind == "static":
+        return True
+    return mode == "samples" and window.force_moments is not None
+
+
+def triad_rows(
+    windows: Sequence[WindowRecord], triad: str, mode: SolverMode = "windows"
+) -> TriadRows:
+    """Select and stack the rows of ``triad`` ("accel" or "gyro") in ``mode``."""
+    chosen = [w for w in windows if _uses(w, triad, mode)]
     if triad == "accel":
-        chosen = [w for w in windows if w.kind == "static"]
         reference = [w.reference_specific_force for w in chosen]
         measured = [w.measured_specific_force for w in chosen]
         error = np.array([w.specific_force_standard_error for w in chosen])
     else:
-        chosen = list(windows)
         reference = [w.reference_angular_rate for w in chosen]
         measured = [w.measured_angular_rate for w in chosen]
         error = np.hypot(
@@ -106,14 +117,16 @@ def solve_windows(
     """
     solutions = {}
     for triad in TRIADS:
-        rows = triad_rows(windows, triad)
+        rows = triad_rows(windows, triad, mode)
         times = rows.times if bias_drift else None
         span = rows.span_s
         terms = () if noise is None or triad not in noise else noise[triad].instability
         stated = None if span is None or not terms else instability_covariance(terms, *span)
         try:
-            if mode == "samples" and triad == "gyro":
-                moments = [w.rate_moments for w in rows.windows]
+            if mode == "samples":
+                moments = [
+                    w.rate_moments if triad == "gyro" else w.force_moments for w in rows.windows
+                ]
                 solutions[triad] = solve_samples(
                     rows.reference, rows.measured, rows.standard_error, moments, times, stated, span
                 )
@@ -144,13 +157,19 @@ def calibration_record(
     solutions = solve_windows(windows, bias_drift, noise, mode)
     params: dict[str, ParameterEstimate] = {}
     drift: dict[str, ParameterEstimate] = {}
+    lever_arm: dict[str, ParameterEstimate] = {}
     condition: dict[str, float] = {}
     for triad, solution in solutions.items():
         for name, (estimate, sigma) in flatten(triad, solution).items():
             params[name] = ParameterEstimate(estimate, sigma)
         for name, (estimate, sigma) in flatten_drift(triad, solution).items():
             drift[name] = ParameterEstimate(estimate, sigma)
-        condition[triad] = report_condition(triad, triad_rows(windows, triad).reference)
+        condition[triad] = report_condition(triad, triad_rows(windows, triad, mode).reference)
+        if solution.lever_arm is not None and solution.lever_arm_sigma is not None:
+            for axis, estimate, sigma in zip(
+                AXIS_NAMES, solution.lever_arm, solution.lever_arm_sigma, strict=True
+            ):
+                lever_arm[f"{triad}.lever_arm.{axis}"] = ParameterEstimate(estimate, sigma)
     return CalibrationRecord(
         serial=serial,
         version=0,
@@ -163,4 +182,5 @@ def calibration_record(
         window_ids=[w.id for w in windows if w.id is not None],
         bias_drift=drift,
         solver_mode=mode,
+        lever_arm=lever_arm,
     )

@@ -189,6 +189,21 @@ def specific_force_body(
     return force
 
 
+def lever_arm_sensitivity(table_rate_body: FloatArray, table_accel_body: FloatArray) -> FloatArray:
+    """Specific force per metre of lever arm, body axes: the matrix of ``r -> w x (w x r)
+    + dw/dt x r`` (1/s^2), (..., 3, 3)."""
+    rate, accel = np.asarray(table_rate_body), np.asarray(table_accel_body)
+    return _cross_matrix(rate) @ _cross_matrix(rate) + _cross_matrix(accel)
+
+
+def _cross_matrix(vectors: FloatArray) -> FloatArray:
+    """``[v]x``, the matrix of ``r -> v x r``, (..., 3, 3)."""
+    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
+    zero = np.zeros_like(x)
+    rows = ((zero, -z, y), (z, zero, -x), (-y, x, zero))
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+
+
 def to_imu_axes(vectors_body: FloatArray, mounting: FloatArray) -> FloatArray:
     """Rotate body-frame vectors into IMU axes: ``mounting^T v``."""
     return _apply(mounting.T, vectors_body)

@@ -15,7 +15,15 @@ means, ``b`` and ``u`` drop out:
     y~_i = K r~_i + N~_i nu + e~_i
 
 The moments of that centred part are everything the samples add to the
-window's mean, which the windows mode already has. They are kept per output
+window's mean, which the windows mode already has.
+
+The accelerometer's samples of a rate window obey the same model with the
+specific force as reference, plus the lever-arm term ``K L_i d`` for an error
+``d`` (m, body frame) of the slot's configured lever arm, where ``L_i`` (3, 3)
+is the specific force per metre of lever arm (``w x (w x d) + dw/dt x d``, in
+IMU axes). Its moments then carry the extended reference ``[r_i, L_i]`` (12
+values: the force, then ``L_i`` row-major) so that the solver can form
+``K L_i`` at any K; ``lever_mean`` is the window's mean ``L``. They are kept per output
 axis and unweighted; ``white_variance`` is the centred residual's variance per
 axis and ``long_run_factor`` (>= 1) how much more the residual's one-second
 block sums vary than white noise would make them (filtered outputs,
@@ -60,7 +68,9 @@ class RateMoments:
     (5,) is the 1-sigma of the window's own time-base fit, ``rotation_rad_s`` the
     fastest rate at which the reference turns in IMU axes (the middle and inner
     axes' rates) and ``duration_s`` the window's length: what
-    ``phase_uncertainty_rad`` makes of them.
+    ``phase_uncertainty_rad`` makes of them. With a lever arm (the
+    accelerometer's), the reference has 12 values (the module docstring) and
+    ``lever_mean`` (3, 3) is the window's mean ``L``; otherwise 3 and None.
     """
 
     count: int
@@ -78,6 +88,12 @@ class RateMoments:
     time_base_sigma: FloatArray
     rotation_rad_s: float
     duration_s: float
+    lever_mean: FloatArray | None = None
+
+    @property
+    def has_lever(self) -> bool:
+        """Whether the reference carries the lever-arm term (12 values, not 3)."""
+        return self.lever_mean is not None
 
     def phase_shift_rad(self, time_base: FloatArray) -> float:
         """Angle (rad) by which a time-base change (offset s, scale, phases deg) turns the
@@ -106,17 +122,21 @@ class RateMoments:
         for name in _ARRAYS:
             values[name] = getattr(self, name).tolist()
         values["prior_sigma"] = [None if np.isinf(s) else float(s) for s in self.prior_sigma]
+        if self.lever_mean is not None:
+            values["lever_mean"] = self.lever_mean.tolist()
         return values
 
     @classmethod
     def from_json(cls, values: dict[str, Any]) -> RateMoments:
         arrays = {name: np.asarray(values[name], dtype=float) for name in _ARRAYS}
         prior = np.array([np.inf if s is None else s for s in values["prior_sigma"]], float)
+        lever = values.get("lever_mean")
         return cls(
             count=int(values["count"]),
             prior_sigma=prior,
             rotation_rad_s=float(values["rotation_rad_s"]),
             duration_s=float(values["duration_s"]),
+            lever_mean=None if lever is None else np.asarray(lever, dtype=float),
             **arrays,
         )
 
@@ -189,6 +209,7 @@ def _moments(
     time_base_sigma: FloatArray,
     rotation_rad_s: float,
     sample_time_s: FloatArray,
+    lever_mean: FloatArray | None,
 ) -> RateMoments:
     r, y, n = centred.reference, centred.measured, centred.nuisance
     return RateMoments(
@@ -207,6 +228,7 @@ def _moments(
         time_base_sigma=time_base_sigma,
         rotation_rad_s=rotation_rad_s,
         duration_s=float(np.ptp(sample_time_s)),
+        lever_mean=lever_mean,
     )
 
 
@@ -219,24 +241,28 @@ def rate_moments(
     time_base_prior_sigma: FloatArray,
     time_base_sigma: FloatArray,
     rotation_rad_s: float,
+    lever: FloatArray | None = None,
 ) -> RateMoments:
     """The centred moments of one rate window, with its noise measured from its residual.
 
-    ``reference`` and ``measured`` are (n, 3) rates in IMU axes (rad/s);
+    ``reference`` and ``measured`` are (n, 3) in IMU axes (rates rad/s, or
+    specific forces m/s^2 with ``lever`` (n, 3, 3), their derivative per metre
+    of lever arm);
     ``time_base_columns`` (n, 3, 5) the reference's derivative with respect to
     the time base (offset s, scale, three phases deg) at ``time_base_state``
     (5,), whose prior 1-sigmas are ``time_base_prior_sigma`` (5,) and whose
     fitted 1-sigmas are ``time_base_sigma`` (5,).
     """
     n = len(reference)
-    centred = _Centred.of(reference, measured, _nuisance_columns(time_base_columns, sample_time_s))
+    extended = _extended(reference, lever)
+    centred = _Centred.of(extended, measured, _nuisance_columns(time_base_columns, sample_time_s))
     free = np.concatenate([time_base_prior_sigma, np.full(3, np.inf)]) > 0.0
     residual = np.empty_like(centred.measured)
     for axis in range(3):
         basis = np.column_stack([centred.reference, centred.nuisance[:, axis, free]])
         observed = centred.measured[:, axis]
         residual[:, axis] = observed - basis @ np.linalg.lstsq(basis, observed, rcond=None)[0]
-    parameters = 3 + int(np.count_nonzero(free))
+    parameters = int(np.linalg.matrix_rank(centred.reference)) + int(np.count_nonzero(free))
     white = np.sum(residual**2, axis=0) / max(n - 1 - parameters, 1)
     return _moments(
         centred,
@@ -247,7 +273,15 @@ def rate_moments(
         time_base_sigma,
         rotation_rad_s,
         sample_time_s,
+        None if lever is None else lever.mean(axis=0),
     )
+
+
+def _extended(reference: FloatArray, lever: FloatArray | None) -> FloatArray:
+    """The reference with the lever-arm derivative appended row-major: (n, 3) or (n, 12)."""
+    if lever is None:
+        return reference
+    return np.column_stack([reference, lever.reshape(len(reference), 9)])
 
 
 def planned_moments(
@@ -257,12 +291,14 @@ def planned_moments(
     time_base_prior_sigma: FloatArray,
     white_variance: float,
     rotation_rad_s: float,
+    lever: FloatArray | None = None,
 ) -> RateMoments:
-    """The moments a planned window would have (for predicted sigmas): the measured rates
-    taken as the reference, white noise of ``white_variance`` per sample (rad^2/s^2)."""
+    """The moments a planned window would have (for predicted sigmas): the measured values
+    taken as the reference, white noise of ``white_variance`` per sample (SI units
+    squared); ``lever`` as in ``rate_moments``."""
     nuisance = _nuisance_columns(time_base_columns, sample_time_s)
     return _moments(
-        _Centred.of(reference, reference, nuisance),
+        _Centred.of(_extended(reference, lever), reference, nuisance),
         np.zeros(5),
         time_base_prior_sigma,
         np.full(3, white_variance),
@@ -270,4 +306,5 @@ def planned_moments(
         np.zeros(5),
         rotation_rad_s,
         sample_time_s,
+        None if lever is None else lever.mean(axis=0),
     )

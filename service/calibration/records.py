@@ -32,7 +32,8 @@ class WindowRecord:
     ``sample_time_s`` is the window's mean sample time on the slot's IMU clock
     (None for windows stored before it was recorded). ``rate_moments`` are a
     rate window's centred per-sample moments for the samples mode (None for
-    static windows and windows stored before they were recorded).
+    static windows and windows stored before they were recorded); ``force_moments``
+    the same of its specific force, with the lever-arm term (``moments.py``).
     """
 
     run_id: int
@@ -61,6 +62,7 @@ class WindowRecord:
     rejected_frames: int = 0
     lost_samples: int = 0
     rate_moments: RateMoments | None = field(default=None, compare=False)
+    force_moments: RateMoments | None = field(default=None, compare=False)
     id: int | None = None
 
 
@@ -83,6 +85,9 @@ class CalibrationRecord:
     (version ``limits_version``), fixed when the version is created; None when
     the part has no limits on file. ``solver_mode`` is how the solver used the windows:
     "windows" (their means, the paper's method) or "samples" (``samples_solver.py``).
+    ``lever_arm`` (``accel.lever_arm.{axis}``, m, body frame) is the error of the
+    slot's configured lever arm that the samples mode estimated, when it used the
+    accelerometer's rate windows.
     """
 
     serial: str
@@ -102,3 +107,4 @@ class CalibrationRecord:
     passed: bool | None = None
     failures: list[dict[str, Any]] = field(default_factory=list)
     solver_mode: SolverMode = "windows"
+    lever_arm: dict[str, ParameterEstimate] = field(default_factory=dict)

@@ -15,10 +15,17 @@ which is where the references were evaluated):
 
 The nuisance (time offset, clock scale, table axes' phases and a bias trend per
 window) is estimated with K and b, so the time-alignment uncertainty is in the
-sigmas. A window whose samples do not fit the joint solution keeps only its mean
-(``REJECT_SIGMAS``). Dense normal equations (a few hundred unknowns: 15 plus 8 per rate
-window), Cholesky-solved; the parameter covariance is their inverse, scaled by
-``max(1, chi^2 / dof)``. Pure numpy and scipy.
+sigmas. The accelerometer's rate windows add the slot's lever-arm error ``d``
+(3, m, body frame; ``moments.py``) through ``K L d``: linear once K is fixed, so
+the solve is repeated with K from the last one until K settles (each pass
+changes the term by ``dK L d``, a few hundredths of the last change). A weak
+prior (``LEVER_ARM_PRIOR_M``) holds the components no rotation of the plan can
+see (``w x (w x d)`` is blind to ``d`` along ``w``).
+
+A window whose samples do not fit the joint solution keeps only its mean
+(``REJECT_SIGMAS``). Dense normal equations (a few hundred unknowns: 15, 3 for
+the lever arm, and 8 per rate window), Cholesky-solved; the parameter covariance
+is their inverse, scaled by ``max(1, chi^2 / dof)``. Pure numpy and scipy.
 """
 
 from __future__ import annotations
@@ -42,6 +49,13 @@ MAX_PHASE_RAD = 2e-3
 """Largest turn of a window's reference (rad) that its time base may be uncertain by, or
 be moved by in the joint solve, for its samples to be used: the time base enters
 linearly, and the neglected second-order term is about half this squared (2 ppm)."""
+LEVER_ARM_PRIOR_M = 1.0
+"""Prior 1-sigma of a slot's lever-arm error (m): no fixture is a metre off, and the
+prior decides only what the data cannot see."""
+LEVER_PASSES = 6
+"""Most solves with K re-linearised in the lever-arm term (it settles in two or three)."""
+LEVER_SETTLED = 1e-10
+"""Change of K (absolute) below which another pass would not move the lever-arm term."""
 REJECT_SIGMAS = 6.0
 """A rate window's centred samples whose chi^2 exceeds its degrees of freedom by this many
 of its standard deviations do not follow the joint solution (a time base caught in the
@@ -51,11 +65,14 @@ is kept, and the solve is repeated."""
 
 @dataclass(frozen=True)
 class _Layout:
-    """Where each unknown sits: b (3), drift (3, optional), K row-major (9), then the
-    free nuisance of each window with moments."""
+    """Where each unknown sits: b (3), drift (3, optional), K row-major (9), the lever-arm
+    error (3, when any window has one), then the free nuisance of each window with
+    moments. ``lever_gain`` is the K at which the lever-arm term is linearised."""
 
     drift: bool
+    lever: bool
     nuisance: list[NDArray[np.int64]]
+    lever_gain: FloatArray
 
     @property
     def k_offset(self) -> int:
@@ -65,18 +82,38 @@ class _Layout:
         return slice(self.k_offset + 3 * axis, self.k_offset + 3 * axis + 3)
 
     @property
+    def lever_index(self) -> NDArray[np.int64]:
+        start = self.k_offset + 9
+        return np.arange(start, start + 3) if self.lever else np.arange(0)
+
+    @property
     def size(self) -> int:
-        return self.k_offset + 9 + sum(len(index) for index in self.nuisance)
+        return self.k_offset + 9 + len(self.lever_index) + sum(len(i) for i in self.nuisance)
+
+    def columns(self, axis: int, moment: RateMoments) -> tuple[NDArray[np.int64], FloatArray]:
+        """The unknowns that output axis ``axis`` of ``moment``'s samples carry (its K row,
+        and the lever-arm error) and the map from the moment's reference to their design
+        (``design = reference @ map``: ``K L d`` with K at ``lever_gain``)."""
+        row = self.k_row(axis)
+        k = np.arange(row.start, row.stop)
+        if not moment.has_lever:
+            return k, np.eye(3)
+        mapping = np.zeros((12, 6))
+        mapping[:3, :3] = np.eye(3)
+        for column in range(3):
+            mapping[3 + 3 * column : 6 + 3 * column, 3:] = self.lever_gain[axis, column] * np.eye(3)
+        return np.concatenate([k, self.lever_index]), mapping
 
 
-def _layout(moments: Sequence[RateMoments | None], drift: bool) -> _Layout:
-    start = (6 if drift else 3) + 9
+def _layout(moments: Sequence[RateMoments | None], drift: bool, lever_gain: FloatArray) -> _Layout:
+    lever = any(moment is not None and moment.has_lever for moment in moments)
+    start = (6 if drift else 3) + 9 + (3 if lever else 0)
     indices = []
     for moment in moments:
         count = 0 if moment is None else int(np.count_nonzero(moment.prior_sigma > 0.0))
         indices.append(np.arange(start, start + count))
         start += count
-    return _Layout(drift, indices)
+    return _Layout(drift, lever, indices, lever_gain)
 
 
 def _mean_design(
@@ -90,12 +127,22 @@ def _mean_design(
     design = np.zeros((len(reference), layout.size))
     design[:, axis] = 1.0
     if time_s is not None:
-        design[:, 3 + axis] = time_s - time_s.mean()
+        design[:, 3 + axis] = time_s - _time_origin(time_s, moments)
     design[:, layout.k_row(axis)] = reference
     for row, (moment, index) in enumerate(zip(moments, layout.nuisance, strict=True)):
         if moment is not None:
             design[row, index] = moment.mean_sensitivity[axis, moment.prior_sigma > 0.0]
+        if moment is not None and moment.lever_mean is not None:
+            design[row, layout.lever_index] = (layout.lever_gain @ moment.lever_mean)[axis]
     return design
+
+
+def _time_origin(time_s: FloatArray, moments: Sequence[RateMoments | None]) -> float:
+    """The time the bias refers to with a drift: the mean time of the windows whose
+    reference needs no lever arm (the accelerometer's static windows, as in the windows
+    mode, so that both modes' biases refer to one instant)."""
+    plain = np.array([m is None or not m.has_lever for m in moments], dtype=bool)
+    return float(time_s[plain].mean() if plain.any() else time_s.mean())
 
 
 def _mean_variance(
@@ -126,9 +173,10 @@ def _normal_equations(
     moments: Sequence[RateMoments | None],
     time_s: FloatArray | None,
     mean_covariance: list[FloatArray],
+    lever_gain: FloatArray,
 ) -> _NormalEquations:
     """The means (each output axis with its (n, n) covariance), the samples and the priors."""
-    layout = _layout(moments, time_s is not None)
+    layout = _layout(moments, time_s is not None, lever_gain)
     equations = _NormalEquations(
         layout, np.zeros((layout.size, layout.size)), np.zeros(layout.size), []
     )
@@ -142,6 +190,8 @@ def _normal_equations(
     for moment, index in zip(moments, layout.nuisance, strict=True):
         if moment is not None:
             _add_samples(equations.information, equations.right, moment, index, layout)
+    lever = layout.lever_index
+    equations.information[lever, lever] += 1.0 / LEVER_ARM_PRIOR_M**2
     return equations
 
 
@@ -168,11 +218,7 @@ def solve_samples(
     window with its mean only, such as a static one); arguments as ``solve_triad``."""
     if len(moments) != len(reference):
         raise SolverError(f"{len(moments)} moments for {len(reference)} windows")
-    try:
-        windows_fit = solve_triad(reference, measured, standard_error, time_s, stated, span_s)
-        extra = windows_fit.extra or ((),) * 3
-    except SolverError:  # the means alone cannot be solved: the samples may still resolve K
-        extra = ((),) * 3
+    extra, gain = _windows_fit(reference, measured, standard_error, moments, time_s, stated, span_s)
     n = len(reference)
     correlated = []
     for axis in range(3):
@@ -182,15 +228,23 @@ def solve_samples(
         correlated.append(covariance)
     kept = [None if m is None or m.phase_uncertainty_rad() > MAX_PHASE_RAD else m for m in moments]
     rejected = [row for row, m in enumerate(moments) if m is not None and kept[row] is None]
-    while True:
-        equations = _normal_equations(reference, measured, standard_error, kept, time_s, correlated)
-        factor = _factor(equations.information)
-        estimate = cho_solve(factor, equations.right)
-        worst = _disagreeing(estimate, kept, equations.layout)
-        if worst is None:
+    for _ in range(LEVER_PASSES):
+        while True:
+            equations = _normal_equations(
+                reference, measured, standard_error, kept, time_s, correlated, gain
+            )
+            factor = _factor(equations.information)
+            estimate = cho_solve(factor, equations.right)
+            worst = _disagreeing(estimate, kept, equations.layout)
+            if worst is None:
+                break
+            kept[worst] = None  # its mean stays, as in the windows mode
+            rejected.append(worst)
+        k = equations.layout.k_offset
+        settled = estimate[k : k + 9].reshape(3, 3)
+        if not equations.layout.lever or np.max(np.abs(settled - gain)) < LEVER_SETTLED:
             break
-        kept[worst] = None  # its mean stays, as in the windows mode
-        rejected.append(worst)
+        gain = settled
     covariance = cho_solve(factor, np.eye(equations.layout.size))
     variance_factor = _variance_factors(estimate, equations.whitened, kept, equations.layout)
     covariance *= max(1.0, float(np.max(variance_factor)))
@@ -208,6 +262,32 @@ def solve_samples(
     return dataclasses.replace(solution, samples_rejected=tuple(sorted(rejected)))
 
 
+def _windows_fit(
+    reference: FloatArray,
+    measured: FloatArray,
+    standard_error: FloatArray,
+    moments: Sequence[RateMoments | None],
+    time_s: FloatArray | None,
+    stated: FloatArray | None,
+    span_s: tuple[FloatArray, FloatArray] | None,
+) -> tuple[tuple[tuple[BiasInstability, ...], ...], FloatArray]:
+    """The windows mode's fit of the means whose reference needs no lever arm: the wander
+    REML finds there (per output axis) and its K, where the lever-arm term is first
+    linearised (identity when the means alone cannot be solved; the samples may still
+    resolve K)."""
+    plain = np.array([m is None or not m.has_lever for m in moments], dtype=bool)
+    times = None if time_s is None else time_s[plain]
+    covariance = None if stated is None else stated[np.ix_(plain, plain)]
+    span = None if span_s is None else (span_s[0][plain], span_s[1][plain])
+    try:
+        fit = solve_triad(
+            reference[plain], measured[plain], standard_error[plain], times, covariance, span
+        )
+    except SolverError:
+        return ((),) * 3, np.eye(3)
+    return fit.extra or ((),) * 3, fit.K
+
+
 def predicted_sigma(
     reference: FloatArray,
     standard_error: FloatArray,
@@ -218,7 +298,7 @@ def predicted_sigma(
     n = len(reference)
     zeros = np.zeros((n, n))
     equations = _normal_equations(
-        reference, np.zeros_like(reference), standard_error, moments, time_s, [zeros] * 3
+        reference, np.zeros_like(reference), standard_error, moments, time_s, [zeros] * 3, np.eye(3)
     )
     factor = _factor(equations.information)
     sigma = np.sqrt(np.diag(cho_solve(factor, np.eye(equations.layout.size))))
@@ -237,14 +317,14 @@ def _add_samples(
     free = moment.prior_sigma > 0.0
     weights = moment.weights()
     for axis in range(3):
-        k = layout.k_row(axis)
+        columns, mapping = layout.columns(axis, moment)
         w = weights[axis]
-        information[k, k] += w * moment.rr
-        cross = w * moment.rn[axis][:, free]
-        information[k, index] += cross
-        information[index, k] += cross.T
+        information[np.ix_(columns, columns)] += w * mapping.T @ moment.rr @ mapping
+        cross = w * mapping.T @ moment.rn[axis][:, free]
+        information[np.ix_(columns, index)] += cross
+        information[np.ix_(index, columns)] += cross.T
         information[np.ix_(index, index)] += w * moment.nn[axis][np.ix_(free, free)]
-        right[k] += w * moment.ry[axis]
+        right[columns] += w * mapping.T @ moment.ry[axis]
         right[index] += w * moment.ny[axis][free]
     prior = moment.prior_sigma[free]
     bounded = np.isfinite(prior)
@@ -259,12 +339,14 @@ def _centred_chi2(
     free = moment.prior_sigma > 0.0
     chi2 = np.empty(3)
     for axis in range(3):
-        x = np.concatenate([estimate[layout.k_row(axis)], estimate[index]])
-        linear = np.concatenate([moment.ry[axis], moment.ny[axis][free]])
+        columns, mapping = layout.columns(axis, moment)
+        x = np.concatenate([estimate[columns], estimate[index]])
+        linear = np.concatenate([mapping.T @ moment.ry[axis], moment.ny[axis][free]])
+        cross = mapping.T @ moment.rn[axis][:, free]
         quadratic = np.block(
             [
-                [moment.rr, moment.rn[axis][:, free]],
-                [moment.rn[axis][:, free].T, moment.nn[axis][np.ix_(free, free)]],
+                [mapping.T @ moment.rr @ mapping, cross],
+                [cross.T, moment.nn[axis][np.ix_(free, free)]],
             ]
         )
         sum_squares = moment.yy[axis] - 2.0 * x @ linear + x @ quadratic @ x
@@ -337,4 +419,6 @@ def _solution(
         bias_drift=estimate[3:6].copy() if layout.drift else None,
         bias_drift_sigma=sigma[3:6].copy() if layout.drift else None,
         extra=extra,
+        lever_arm=estimate[layout.lever_index].copy() if layout.lever else None,
+        lever_arm_sigma=sigma[layout.lever_index].copy() if layout.lever else None,
     )

@@ -106,7 +106,8 @@ def _references(
     position_deg: FloatArray,
     rate_deg_s: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Per-sample specific force, angular rate and angular acceleration in IMU axes."""
+    """Per-sample specific force (m/s^2) and angular rate (rad/s) in IMU axes, and the
+    force's derivative per metre of lever arm (n, 3, 3; body lever arm to IMU axes)."""
     geometry = context.geometry
     gimbal = geometry.gimbal_angles_rad(position_deg)
     gimbal_rate = geometry.gimbal_rates_rad(rate_deg_s)
@@ -120,10 +121,11 @@ def _references(
         attitude, context.g_local, table_rate, table_accel, context.lever_arm_m
     )
     to_imu = context.mounting
+    per_metre = kinematics.lever_arm_sensitivity(table_rate, table_accel)
     return (
         kinematics.to_imu_axes(force, to_imu),
         kinematics.to_imu_axes(rate, to_imu),
-        kinematics.to_imu_axes(table_accel, to_imu),
+        to_imu.T @ per_metre,
     )
 
 
@@ -237,6 +239,7 @@ def reduce_window(
         rate_sigma = np.zeros(3)
         start_position, mean_rate = angles, np.zeros(3)
         moments: RateMoments | None = None
+        force_moments: RateMoments | None = None
     else:
         fit = _fit_trajectory(track, clock)
         tau = samples.sample_time_s - fit.t_ref_s
@@ -280,7 +283,7 @@ def reduce_window(
         except TimeBaseError as error:
             raise WindowQualityError(f"measured rates fit no time base: {error}") from None
         position = trajectory(time_base.offset_s, time_base.scale, time_base.phase_deg)
-        force, rate, _ = _references(context, position, rates)
+        force, rate, per_metre = _references(context, position, rates)
         rate_std = _affine_residual_std(rate, samples.angular_rate)
         noise = _white_noise_std(samples.angular_rate)
         # A filtered IMU output has less first-difference noise than white noise,
@@ -294,15 +297,29 @@ def reduce_window(
         rate_sigma = time_base.reference_sigma()
         start_position, mean_rate = position[0], fit.rate_deg_s
         _, partials = predict(time_base.offset_s, time_base.scale, time_base.phase_deg)
-        moments = rate_moments(
-            rate,
-            samples.angular_rate,
-            np.stack(parameter_derivatives(partials, fit.rate_deg_s, tau), axis=-1),
+        steps = np.eye(3) * ANGLE_STEP_DEG
+        time_base_args = (
             samples.sample_time_s,
             np.concatenate([[time_base.offset_s, time_base.scale], time_base.phase_deg]),
             np.concatenate([[clock.spread_s, PRIOR_SCALE_SIGMA], fit.angle_sigma_deg]),
             np.sqrt(np.diag(time_base.covariance)),
             float(np.deg2rad(np.max(np.abs(fit.rate_deg_s[1:])))),
+        )
+        moments = rate_moments(
+            rate,
+            samples.angular_rate,
+            np.stack(parameter_derivatives(partials, fit.rate_deg_s, tau), axis=-1),
+            *time_base_args,
+        )
+        force_partials = np.stack(
+            [(_references(context, position + d, rates)[0] - force) / ANGLE_STEP_DEG for d in steps]
+        )
+        force_moments = rate_moments(
+            force,
+            samples.specific_force,
+            np.stack(parameter_derivatives(force_partials, fit.rate_deg_s, tau), axis=-1),
+            *time_base_args,
+            lever=per_metre,
         )
     sqrt_n = np.sqrt(n)
     duration = float(samples.sample_time_s[-1] - samples.sample_time_s[0])
@@ -333,6 +350,7 @@ def reduce_window(
         rejected_frames=header.rejected_frames,
         lost_samples=header.lost_samples,
         rate_moments=moments,
+        force_moments=force_moments,
     )
 
 

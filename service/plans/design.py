@@ -12,7 +12,8 @@ Both solver modes are predicted. Each planned rate window is sampled at
 the density gives at that rate. The windows mode adds to each mean the sigma its
 reference gets from the window's own time-base fit (offset and clock scale);
 the samples mode solves K, b and each window's time offset and clock scale
-jointly (``calibration/samples_solver.py``). The table axes' phases are taken
+jointly (``calibration/samples_solver.py``), and the accelerometer's rate windows
+join its static ones, with the slot's lever-arm error free. The table axes' phases are taken
 as known (a single-frame read; drives read one after another add a little), and
 the time offset's prior is the host's few milliseconds of latency spread or the
 slowest slot's sample period, whichever is larger, as the clock map makes it (a
@@ -139,21 +140,26 @@ def _mean_body_rate(geometry: Geometry, step: RateStep, accel_deg_s2: FloatArray
 @dataclass(frozen=True)
 class PlannedWindow:
     """A planned rate window sampled along its commanded trajectory: the axis angles
-    (n, 3; deg), the reference rate (n, 3; rad/s, IMU axes), its time-base columns (n, 3,
-    5: offset, scale, three phases), sample times (s), the time base's prior 1-sigma (5,;
-    0 held), the white noise variance per sample (rad^2/s^2) and the fastest turn of the
-    reference (rad/s)."""
+    (n, 3; deg), the reference of one triad (n, 3; IMU axes: rate rad/s, or specific
+    force m/s^2), its time-base columns (n, 3, 5: offset, scale, three phases), sample
+    times (s), the time base's prior 1-sigma (5,; 0 held), the white noise variance per
+    sample (SI units squared), the fastest turn of the reference (rad/s) and, for the
+    specific force, its derivative per metre of lever arm (n, 3, 3; else None)."""
 
     angles_deg: FloatArray
-    rate: FloatArray
+    reference: FloatArray
     columns: FloatArray
     time: FloatArray
     prior: FloatArray
     white_variance: float
     rotation: float
+    lever: FloatArray | None = None
 
     @classmethod
-    def of(cls, table: PlannedTable, step: RateStep, density: float) -> PlannedWindow:
+    def of(
+        cls, table: PlannedTable, step: RateStep, density: float, g_local: float | None = None
+    ) -> PlannedWindow:
+        """The gyro's window, or with ``g_local`` (m/s^2) the accelerometer's."""
         geometry = table.geometry
         count = max(2001, int(step.dwell_s * PREDICTION_RATE_HZ))
         time, angles = _window_angles(step, table.accel_limits, count)
@@ -161,20 +167,35 @@ class PlannedWindow:
         gimbal_rates = np.broadcast_to(geometry.gimbal_rates_rad(step.rates_deg_s), angles.shape)
         table_rate = kinematics.body_rate(geometry, gimbal, gimbal_rates)
         attitude = kinematics.C_nb(geometry, gimbal)
-        rate = kinematics.angular_rate_reference(attitude, table.earth, table_rate)
-        derivative = np.gradient(rate, time, axis=0)
+        lever = None
+        if g_local is None:
+            reference = kinematics.angular_rate_reference(attitude, table.earth, table_rate)
+        else:
+            reference = kinematics.specific_force_body(attitude, g_local)
+            table_accel = kinematics.body_angular_acceleration(
+                geometry, gimbal, gimbal_rates, np.zeros_like(gimbal_rates)
+            )
+            lever = kinematics.lever_arm_sensitivity(table_rate, table_accel)
+        derivative = np.gradient(reference, time, axis=0)
         columns = np.zeros((count, 3, 5))
         columns[:, :, 0] = derivative
         columns[:, :, 1] = derivative * (time - time.mean())[:, None]
         prior = np.array([table.offset_prior_s, PRIOR_SCALE_SIGMA, 0.0, 0.0, 0.0])
         sample_rate = (count - 1) / step.dwell_s
         rotation = float(np.deg2rad(np.max(np.abs(step.rates_deg_s[1:]))))
-        return cls(angles, rate, columns, time, prior, density**2 * sample_rate, rotation)
+        variance = density**2 * sample_rate
+        return cls(angles, reference, columns, time, prior, variance, rotation, lever)
 
     def moments(self) -> RateMoments:
         """The centred samples this window would give (for the samples mode)."""
         return planned_moments(
-            self.rate, self.columns, self.time, self.prior, self.white_variance, self.rotation
+            self.reference,
+            self.columns,
+            self.time,
+            self.prior,
+            self.white_variance,
+            self.rotation,
+            self.lever,
         )
 
     def reference_variance(self) -> FloatArray:
@@ -183,7 +204,7 @@ class PlannedWindow:
         reference, each axis's affine map projected out), which the windows mode adds to the
         mean's noise."""
         free = self.prior > 0.0
-        basis = np.column_stack([np.ones(len(self.time)), self.rate])
+        basis = np.column_stack([np.ones(len(self.time)), self.reference])
         derivatives = [self.columns[:, :, k] for k in range(self.columns.shape[2])]
         jacobian = time_base_jacobian(basis, derivatives, free)
         information = jacobian.T @ jacobian / self.white_variance
@@ -260,7 +281,15 @@ def _report(triad: str, bias_sigma: FloatArray, K_sigma: FloatArray) -> dict[str
     }
 
 
-def _triad(triad: str, rows: list[Row], density: float, station: StationConfig) -> TriadDesign:
+def _triad(
+    triad: str,
+    rows: list[Row],
+    density: float,
+    station: StationConfig,
+    rate_steps: Sequence[Row] = (),
+) -> TriadDesign:
+    """One triad's design; the accelerometer's samples mode adds ``rate_steps``'s samples
+    (the gyro's rows of rate steps, for their times and steps)."""
     reference = np.array([row[0] for row in rows])
     dwell = np.array([row[1] for row in rows])
     time = np.array([row[2] for row in rows]) if station.solver.bias_drift else None
@@ -272,10 +301,11 @@ def _triad(triad: str, rows: list[Row], density: float, station: StationConfig) 
     if rank == 4 and len(rows) > design.shape[1] and triad == "gyro":
         windows_mode, samples_mode = _gyro_sigmas(rows, density, station, time)
         sigma, samples_sigma = _report(triad, *windows_mode), _report(triad, *samples_mode)
-    elif rank == 4 and len(rows) > design.shape[1]:  # static windows only: one mode
+    elif rank == 4 and len(rows) > design.shape[1]:  # static windows: the windows mode
         standard = np.sqrt(parameter_covariance(design, dwell / density**2).diagonal())
         K_sigma = np.broadcast_to(standard[-3:], (3, 3))
-        sigma = samples_sigma = _report(triad, np.full(3, standard[0]), K_sigma)
+        sigma = _report(triad, np.full(3, standard[0]), K_sigma)
+        samples_sigma = _report(triad, *_accel_samples_sigmas(rows, rate_steps, density, station))
     condition = design_condition(reference / unit)
     return TriadDesign(len(rows), rank, condition, sigma, samples_sigma)
 
@@ -302,6 +332,24 @@ def _gyro_sigmas(
     return windows_mode, predicted_sigma(reference, error, moments, time)
 
 
+def _accel_samples_sigmas(
+    rows: list[Row], rate_steps: Sequence[Row], density: float, station: StationConfig
+) -> tuple[FloatArray, FloatArray]:
+    """Predicted accelerometer b and K sigmas (SI units) in the samples mode: the static
+    means, and each rate window's mean and samples with the lever-arm error free."""
+    table = PlannedTable.of(station)
+    g = g_local(station.site)
+    windows = [PlannedWindow.of(table, step, density, g) for _, _, _, step in rate_steps if step]
+    reference = np.array([row[0] for row in rows] + [w.reference.mean(axis=0) for w in windows])
+    dwell = np.array([row[1] for row in rows] + [row[1] for row in rate_steps if row[3]])
+    time = None
+    if station.solver.bias_drift:
+        time = np.array([row[2] for row in rows] + [row[2] for row in rate_steps if row[3]])
+    error = np.repeat((density / np.sqrt(dwell))[:, None], 3, axis=1)
+    moments = [None] * len(rows) + [window.moments() for window in windows]
+    return predicted_sigma(reference, error, moments, time)
+
+
 def check_plan(
     profiles: Sequence[Profile], station: StationConfig, noise: NoiseSpec | None = None
 ) -> PlanCheck:
@@ -313,11 +361,13 @@ def check_plan(
     accel_rows, gyro_rows = planned_rows(profiles, station)
     densities = {"accel": noise.accel_ug * 1e-6 * G_STANDARD, "gyro": noise.gyro_dps * DEG}
     triads: dict[str, TriadDesign | None] = {}
+    rate_steps = [row for row in gyro_rows if row[3] is not None]
     for triad, rows in (("accel", accel_rows), ("gyro", gyro_rows)):
         if not rows:
             triads[triad] = None
             continue
-        design = _triad(triad, rows, densities[triad], station)
+        steps = rate_steps if triad == "accel" else []
+        design = _triad(triad, rows, densities[triad], station, steps)
         triads[triad] = design
         if design.rank < 4:
             errors.append(f"{triad}: design matrix has rank {design.rank} < 4 ({design.rows} rows)")

@@ -276,11 +276,20 @@ def _v4_samples_mode(conn: Connection) -> None:
     conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN solver_mode {string}")
 
 
+def _v5_lever_arm(conn: Connection) -> None:
+    """Rate windows keep their accelerometer moments; calibrations the lever-arm error the
+    samples mode estimated from them. Both nullable: stored before, there were none."""
+    json = JSON().compile(dialect=conn.dialect)
+    conn.exec_driver_sql(f"ALTER TABLE windows ADD COLUMN force_moments {json}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN lever_arm {json}")
+
+
 MIGRATIONS: Final[tuple[Migration, ...]] = (
     _v1_initial,
     _v2_window_time_and_bias_drift,
     _v3_station_service,
     _v4_samples_mode,
+    _v5_lever_arm,
 )
 SCHEMA_VERSION: Final = len(MIGRATIONS)
 

@@ -16,8 +16,9 @@ from turncal.service.calibration.records import CalibrationRecord, ParameterEsti
 from turncal.service.store.base import StoreError
 from turncal.service.store.schema import active_calibrations, units, windows
 
+MOMENTS = ("rate_moments", "force_moments")
 WINDOW_VECTORS = tuple(
-    c.name for c in windows.columns if isinstance(c.type, JSON) and c.name != "rate_moments"
+    c.name for c in windows.columns if isinstance(c.type, JSON) and c.name not in MOMENTS
 )
 
 
@@ -39,8 +40,8 @@ def window_row(record: WindowRecord) -> dict[str, Any]:
         if column.primary_key:
             continue
         name, value = column.name, getattr(record, column.name)
-        if name == "rate_moments":
-            row[name] = None if value is None else _finite_moments(value)
+        if name in MOMENTS:
+            row[name] = None if value is None else _finite_moments(name, value)
         elif name in WINDOW_VECTORS:
             if len(value) != 3:
                 raise ValueError(f"{name} has {len(value)} components, not 3")
@@ -58,17 +59,32 @@ def window_from_row(row: RowMapping) -> WindowRecord:
     values: dict[str, Any] = dict(row)
     for name in WINDOW_VECTORS:
         values[name] = tuple(values[name])
-    if values["rate_moments"] is not None:
-        values["rate_moments"] = RateMoments.from_json(values["rate_moments"])
+    for name in MOMENTS:
+        if values[name] is not None:
+            values[name] = RateMoments.from_json(values[name])
     return WindowRecord(**values)
 
 
-def _finite_moments(moments: RateMoments) -> dict[str, Any]:
+def _finite_moments(column: str, moments: RateMoments) -> dict[str, Any]:
     values = moments.to_json()
     for name, value in values.items():
         if name != "prior_sigma" and not np.all(np.isfinite(value)):
-            raise ValueError(f"rate_moments.{name} is not finite")
+            raise ValueError(f"{column}.{name} is not finite")
     return values
+
+
+def _estimates(values: Mapping[str, ParameterEstimate]) -> dict[str, dict[str, float]]:
+    return {
+        name: {
+            "estimate": finite(f"{name}.estimate", estimate.estimate),
+            "sigma": finite(f"{name}.sigma", estimate.sigma),
+        }
+        for name, estimate in values.items()
+    }
+
+
+def _from_estimates(values: Mapping[str, Any] | None) -> dict[str, ParameterEstimate]:
+    return {name: ParameterEstimate(**value) for name, value in (values or {}).items()}
 
 
 def calibration_row(record: CalibrationRecord) -> dict[str, Any]:
@@ -77,23 +93,12 @@ def calibration_row(record: CalibrationRecord) -> dict[str, Any]:
         "run_id": operator.index(record.run_id),
         "solver_version": record.solver_version,
         "profile_hash": record.profile_hash,
-        "params": {
-            name: {
-                "estimate": finite(f"{name}.estimate", estimate.estimate),
-                "sigma": finite(f"{name}.sigma", estimate.sigma),
-            }
-            for name, estimate in record.params.items()
-        },
+        "params": _estimates(record.params),
         "residual_rms": finite_map("residual_rms", record.residual_rms),
         "condition": finite_map("condition", record.condition),
         "window_ids": [operator.index(window_id) for window_id in record.window_ids],
-        "bias_drift": {
-            name: {
-                "estimate": finite(f"{name}.estimate", estimate.estimate),
-                "sigma": finite(f"{name}.sigma", estimate.sigma),
-            }
-            for name, estimate in record.bias_drift.items()
-        },
+        "bias_drift": _estimates(record.bias_drift),
+        "lever_arm": _estimates(record.lever_arm),
         "part": record.part,
         "limits_version": record.limits_version,
         "passed": None if record.passed is None else int(record.passed),
@@ -103,20 +108,18 @@ def calibration_row(record: CalibrationRecord) -> dict[str, Any]:
 
 
 def calibration_from_row(row: Mapping[Any, Any]) -> CalibrationRecord:
-    params = {name: ParameterEstimate(**value) for name, value in row["params"].items()}
     return CalibrationRecord(
         serial=row["serial"],
         version=row["version"],
         run_id=row["run_id"],
         solver_version=row["solver_version"],
         profile_hash=row["profile_hash"],
-        params=params,
+        params=_from_estimates(row["params"]),
         residual_rms=row["residual_rms"],
         condition=row["condition"],
         window_ids=row["window_ids"],
-        bias_drift={
-            name: ParameterEstimate(**value) for name, value in (row["bias_drift"] or {}).items()
-        },
+        bias_drift=_from_estimates(row["bias_drift"]),
+        lever_arm=_from_estimates(row["lever_arm"]),
         created_at=row["created_at"],
         id=row["id"],
         part=row["part"] or "",

@@ -112,6 +112,7 @@ windows = Table(
     Column("lost_samples", Integer, nullable=False),
     Column("sample_time_s", Double),
     Column("rate_moments", JSON),
+    Column("force_moments", JSON),
     ForeignKeyConstraint(["run_id", "slot"], ["run_slots.run_id", "run_slots.slot"]),
     UniqueConstraint("run_id", "slot", "sequence"),
     sqlite_autoincrement=True,
@@ -137,6 +138,7 @@ calibrations = Table(
     Column("passed", Integer),
     Column("failures", JSON),
     Column("solver_mode", String),
+    Column("lever_arm", JSON),
     UniqueConstraint("serial", "version"),
     sqlite_autoincrement=True,
 )

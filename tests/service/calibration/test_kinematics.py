@@ -104,6 +104,16 @@ def test_lever_arm_centripetal() -> None:
     )  # docs/design.md section 2: 25 mg
 
 
+def test_lever_arm_sensitivity_is_the_lever_arm_terms_per_metre() -> None:
+    """``lever_arm_sensitivity(w, dw/dt) r`` is what the lever arm adds to the specific force."""
+    random = np.random.default_rng(5)
+    rate, accel, lever = random.normal(0.0, 2.0, (3, 20, 3))
+    C = k.C_nb(GEOMETRY, random.uniform(-np.pi, np.pi, (20, 3)))
+    added = k.specific_force_body(C, G, rate, accel, lever) - k.specific_force_body(C, G)
+    per_metre = k.lever_arm_sensitivity(rate, accel)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", per_metre, lever), added, atol=1e-12)
+
+
 def test_normal_gravity() -> None:
     """Published WGS-84 normal gravity: 9.7803253359 at the equator, 9.8321849378 at the poles."""
     assert k.normal_gravity(0.0) == pytest.approx(9.7803253359, abs=1e-9)

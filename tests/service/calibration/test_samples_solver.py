@@ -200,6 +200,32 @@ def test_moments_round_trip_through_json() -> None:
     assert np.isinf(again.prior_sigma[-1])
     for name in ("rr", "rn", "nn", "ny", "yy", "state", "white_variance", "long_run_factor"):
         np.testing.assert_array_equal(getattr(again, name), getattr(moments, name))
+    assert again.lever_mean is None
+
+
+def test_lever_arm_moments_round_trip_through_json() -> None:
+    """An accelerometer window's moments carry the 12-value reference and its mean lever
+    term."""
+    random = np.random.default_rng(4)
+    n = 500
+    force = random.normal(0.0, 1.0, (n, 3))
+    lever = random.normal(0.0, 1.0, (n, 3, 3))
+    moments = rate_moments(
+        force,
+        force + random.normal(0.0, 1e-3, (n, 3)),
+        random.normal(0.0, 1.0, (n, 3, 5)),
+        np.arange(n) / 100.0,
+        np.zeros(5),
+        np.array([0.01, 1e-4, 0.0, 0.0, 0.0]),
+        np.full(5, 1e-4),
+        1.0,
+        lever=lever,
+    )
+    again = RateMoments.from_json(moments.to_json())
+    assert again.has_lever and again.rr.shape == (12, 12) and again.rn.shape == (3, 12, 8)
+    assert again.lever_mean is not None
+    np.testing.assert_array_equal(again.lever_mean, lever.mean(axis=0))
+    np.testing.assert_array_equal(again.rr, moments.rr)
 
 
 def test_a_plan_the_samples_cannot_separate_is_refused() -> None:

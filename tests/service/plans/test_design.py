@@ -40,8 +40,17 @@ def test_the_samples_mode_predicts_far_smaller_gyro_K_sigmas_on_the_paper_plans(
     for axis in "xyz":
         name = f"gyro.K.{axis}{axis}"
         assert 5.0 < gyro.sigma[name] / gyro.samples_sigma[name] < 25.0
-    accel = check(*PAPER_PLANS).triads["accel"]
-    assert accel is not None and accel.samples_sigma == accel.sigma  # static windows only
+
+
+def test_the_accelerometer_samples_of_rate_windows_add_to_its_static_windows() -> None:
+    """The samples mode's accelerometer has its static windows and every rate window's
+    samples (the lever-arm error free): never less precise than the windows mode, and on
+    the paper's 21 minutes of rate windows beside 36 of static ones clearly more."""
+    for plan, least in ((PAPER_PLANS, 1.1), (("accel-24", "gyro-quick"), 1.0)):
+        accel = check(*plan).triads["accel"]
+        assert accel is not None
+        gains = [accel.sigma[name] / accel.samples_sigma[name] for name in accel.sigma]
+        assert min(gains) >= 1.0 and np.median(gains) > least, (plan, np.round(gains, 3))
 
 
 def test_the_rapid_plan_reaches_the_paper_in_a_quarter_of_its_dwell() -> None:

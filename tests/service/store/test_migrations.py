@@ -184,10 +184,10 @@ def test_version_1_rows_survive_the_upgrades(tmp_path: Path) -> None:
     with Store.open(target) as store:
         (window,) = store.windows(1)
         assert window.sample_time_s is None and window.sample_count == 3000
-        assert window.rate_moments is None
+        assert window.rate_moments is None and window.force_moments is None
         run = store.run(1)
         assert run.request is None and run.slots[0].status == "pending"
     engine = schema.create_store_engine(URL.create("sqlite", database=str(target)))
     with engine.connect() as conn:
-        assert current_version(conn) == SCHEMA_VERSION == 4
+        assert current_version(conn) == SCHEMA_VERSION == 5
     engine.dispose()

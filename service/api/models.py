@@ -177,6 +177,11 @@ class CalibrationView(BaseModel):
     failures: list[LimitFailure]
     params: dict[str, ParameterView]
     bias_drift: dict[str, Estimate] = Field(description="m/s^2/s or rad/s/s.")
+    lever_arm: dict[str, Estimate] = Field(
+        default_factory=dict,
+        description="m, body frame: the estimated lever arm minus the station file's "
+        "(samples mode with accelerometer rate windows; else empty).",
+    )
     residual_rms: dict[str, float] = Field(description="accel m/s^2, gyro rad/s.")
     condition: dict[str, float]
     window_ids: list[int]

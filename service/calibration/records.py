@@ -85,8 +85,8 @@ class CalibrationRecord:
     (version ``limits_version``), fixed when the version is created; None when
     the part has no limits on file. ``solver_mode`` is how the solver used the windows:
     "windows" (their means, the paper's method) or "samples" (``samples_solver.py``).
-    ``lever_arm`` (``accel.lever_arm.{axis}``, m, body frame) is the error of the
-    slot's configured lever arm that the samples mode estimated, when it used the
+    ``lever_arm`` (``accel.lever_arm.{axis}``, m, body frame) is the estimated lever
+    arm minus the slot's configured one, when the samples mode used the
     accelerometer's rate windows.
     """
 

@@ -23,7 +23,8 @@ prior (``LEVER_ARM_PRIOR_M``) holds the components no rotation of the plan can
 see (``w x (w x d)`` is blind to ``d`` along ``w``).
 
 A window whose samples do not fit the joint solution keeps only its mean
-(``REJECT_SIGMAS``). Dense normal equations (a few hundred unknowns: 15, 3 for
+(``REJECT_SIGMAS``); an accelerometer rate window is then left out, since its
+mean's reference needs the lever arm. Dense normal equations (a few hundred unknowns: 15, 3 for
 the lever arm, and 8 per rate window), Cholesky-solved; the parameter covariance
 is their inverse, scaled by ``max(1, chi^2 / dof)``. Pure numpy and scipy.
 """
@@ -67,12 +68,14 @@ is kept, and the solve is repeated."""
 class _Layout:
     """Where each unknown sits: b (3), drift (3, optional), K row-major (9), the lever-arm
     error (3, when any window has one), then the free nuisance of each window with
-    moments. ``lever_gain`` is the K at which the lever-arm term is linearised."""
+    moments. ``lever_gain`` is the K at which the lever-arm term is linearised and
+    ``time_origin_s`` the time a drifting bias refers to."""
 
     drift: bool
     lever: bool
     nuisance: list[NDArray[np.int64]]
     lever_gain: FloatArray
+    time_origin_s: float
 
     @property
     def k_offset(self) -> int:
@@ -105,7 +108,10 @@ class _Layout:
         return np.concatenate([k, self.lever_index]), mapping
 
 
-def _layout(moments: Sequence[RateMoments | None], drift: bool, lever_gain: FloatArray) -> _Layout:
+def _layout(
+    moments: Sequence[RateMoments | None], lever_gain: FloatArray, time_origin_s: float | None
+) -> _Layout:
+    drift = time_origin_s is not None
     lever = any(moment is not None and moment.has_lever for moment in moments)
     start = (6 if drift else 3) + 9 + (3 if lever else 0)
     indices = []
@@ -113,7 +119,7 @@ def _layout(moments: Sequence[RateMoments | None], drift: bool, lever_gain: Floa
         count = 0 if moment is None else int(np.count_nonzero(moment.prior_sigma > 0.0))
         indices.append(np.arange(start, start + count))
         start += count
-    return _Layout(drift, lever, indices, lever_gain)
+    return _Layout(drift, lever, indices, lever_gain, time_origin_s or 0.0)
 
 
 def _mean_design(
@@ -127,7 +133,7 @@ def _mean_design(
     design = np.zeros((len(reference), layout.size))
     design[:, axis] = 1.0
     if time_s is not None:
-        design[:, 3 + axis] = time_s - _time_origin(time_s, moments)
+        design[:, 3 + axis] = time_s - layout.time_origin_s
     design[:, layout.k_row(axis)] = reference
     for row, (moment, index) in enumerate(zip(moments, layout.nuisance, strict=True)):
         if moment is not None:
@@ -174,9 +180,13 @@ def _normal_equations(
     time_s: FloatArray | None,
     mean_covariance: list[FloatArray],
     lever_gain: FloatArray,
+    time_origin_s: float | None,
 ) -> _NormalEquations:
-    """The means (each output axis with its (n, n) covariance), the samples and the priors."""
-    layout = _layout(moments, time_s is not None, lever_gain)
+    """The means (each output axis with its (n, n) covariance), the samples and the priors;
+    a bias drift's time origin ``time_origin_s`` (None: as ``_time_origin`` finds it)."""
+    if time_s is not None and time_origin_s is None:
+        time_origin_s = _time_origin(time_s, moments)
+    layout = _layout(moments, lever_gain, None if time_s is None else time_origin_s)
     equations = _NormalEquations(
         layout, np.zeros((layout.size, layout.size)), np.zeros(layout.size), []
     )
@@ -226,40 +236,63 @@ def solve_samples(
         if span_s is not None:
             covariance = covariance + instability_covariance(extra[axis], *span_s)
         correlated.append(covariance)
-    kept = [None if m is None or m.phase_uncertainty_rad() > MAX_PHASE_RAD else m for m in moments]
-    rejected = [row for row, m in enumerate(moments) if m is not None and kept[row] is None]
+    kept = list(moments)
+    used = np.ones(n, dtype=bool)
+    rejected = []
+    for row, moment in enumerate(moments):
+        if moment is not None and moment.phase_uncertainty_rad() > MAX_PHASE_RAD:
+            kept[row], used[row] = _set_aside(moment)
+            rejected.append(row)
+    origin = None if time_s is None else _time_origin(time_s, moments)
     for _ in range(LEVER_PASSES):
         while True:
+            rows = np.flatnonzero(used)
+            chosen = [kept[row] for row in rows]
+            times = None if time_s is None else time_s[rows]
             equations = _normal_equations(
-                reference, measured, standard_error, kept, time_s, correlated, gain
+                reference[rows],
+                measured[rows],
+                standard_error[rows],
+                chosen,
+                times,
+                [covariance[np.ix_(rows, rows)] for covariance in correlated],
+                gain,
+                origin,
             )
             factor = _factor(equations.information)
             estimate = cho_solve(factor, equations.right)
-            worst = _disagreeing(estimate, kept, equations.layout)
+            worst = _disagreeing(estimate, chosen, equations.layout)
             if worst is None:
                 break
-            kept[worst] = None  # its mean stays, as in the windows mode
-            rejected.append(worst)
+            kept[rows[worst]], used[rows[worst]] = _set_aside(kept[rows[worst]])
+            rejected.append(int(rows[worst]))
         k = equations.layout.k_offset
         settled = estimate[k : k + 9].reshape(3, 3)
         if not equations.layout.lever or np.max(np.abs(settled - gain)) < LEVER_SETTLED:
             break
         gain = settled
     covariance = cho_solve(factor, np.eye(equations.layout.size))
-    variance_factor = _variance_factors(estimate, equations.whitened, kept, equations.layout)
+    variance_factor = _variance_factors(estimate, equations.whitened, chosen, equations.layout)
     covariance *= max(1.0, float(np.max(variance_factor)))
     solution = _solution(
         estimate,
         covariance,
-        reference,
-        measured,
-        kept,
-        time_s,
+        reference[rows],
+        measured[rows],
+        chosen,
+        times,
         equations.layout,
         extra,
         variance_factor,
     )
     return dataclasses.replace(solution, samples_rejected=tuple(sorted(rejected)))
+
+
+def _set_aside(moment: RateMoments | None) -> tuple[None, bool]:
+    """A window whose samples are set aside: without its moments, and whether its mean is
+    still used: a gyro mean is, as in the windows mode; an accelerometer rate window's
+    is not (its reference needs the lever arm that only samples estimate)."""
+    return None, moment is None or not moment.has_lever
 
 
 def _windows_fit(
@@ -298,7 +331,14 @@ def predicted_sigma(
     n = len(reference)
     zeros = np.zeros((n, n))
     equations = _normal_equations(
-        reference, np.zeros_like(reference), standard_error, moments, time_s, [zeros] * 3, np.eye(3)
+        reference,
+        np.zeros_like(reference),
+        standard_error,
+        moments,
+        time_s,
+        [zeros] * 3,
+        np.eye(3),
+        None,
     )
     factor = _factor(equations.information)
     sigma = np.sqrt(np.diag(cho_solve(factor, np.eye(equations.layout.size))))

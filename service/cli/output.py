@@ -82,6 +82,12 @@ def print_units(out: Console, result: RunResult, truths: Truths | None) -> None:
                 for name, value in record.bias_drift.items()
             )
             out.print(f"bias drift (mg/h, deg/h per h): {drifts}")
+        if record.lever_arm:
+            levers = ", ".join(
+                f"{name} {value.estimate * 1e3:+.3f}±{value.sigma * 1e3:.3f}"
+                for name, value in record.lever_arm.items()
+            )
+            out.print(f"lever arm minus the station file's (mm): {levers}")
         rms, condition = record.residual_rms, record.condition
         out.print(
             f"residual RMS: accel {rms['accel'] * 1e3 / G_STANDARD:.4f} mg, "

@@ -32,12 +32,31 @@ def test_two_slots_recover_truth_within_4_sigma(store: Store) -> None:
 
 
 def assert_honest(errors: dict[str, list[np.ndarray]]) -> None:
-    """Per mode: normalised errors with spread 0.7..1.4 and none beyond 5."""
+    """Per mode: normalised errors with spread 0.7..1.4 and none beyond 5 (printed:
+    ``pytest -rP`` shows validation.md's figures)."""
     for mode, per_run in errors.items():
         values = np.concatenate(per_run)
         summary = f"{mode} mode: std {values.std():.2f}, worst {np.max(np.abs(values)):.2f}"
+        print(summary)
         assert 0.7 < values.std() < 1.4, summary
         assert np.max(np.abs(values)) < 5.0, summary
+
+
+def print_K_sigmas(results: dict[str, list[RunResult]]) -> None:
+    """Per mode and triad, the median K diagonal sigma over the units (ppm, x / y / z)."""
+    for mode, solved in results.items():
+        for triad in ("accel", "gyro"):
+            medians = [
+                np.median(
+                    [
+                        result.calibrations[slot].params[f"{triad}.K.{axis}{axis}"].sigma * 1e6
+                        for result in solved
+                        for slot in result.calibrations
+                    ]
+                )
+                for axis in "xyz"
+            ]
+            print(f"{mode} mode {triad} K sigma ppm: " + " / ".join(f"{m:.1f}" for m in medians))
 
 
 def gyro_K_sigma(result: RunResult) -> np.ndarray:
@@ -57,6 +76,7 @@ def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
     each, and the samples mode's gyro K sigmas several times smaller (the median ratio:
     on a loaded host some windows' samples are set aside and keep only their means)."""
     errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
+    results: dict[str, list[RunResult]] = {"windows": [], "samples": []}
     ratios = []
     for run in range(10):
         serials = [f"{0xA0000000 + 16 * run + slot:08X}" for slot in range(2)]
@@ -64,10 +84,13 @@ def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
         samples = resolved(store, result, "samples")
         errors["windows"].append(normalised_errors(result, truths))
         errors["samples"].append(normalised_errors(samples, truths))
+        results["windows"].append(result)
+        results["samples"].append(samples)
         assert {r.solver_mode for r in samples.calibrations.values()} == {"samples"}
         ratios.append(gyro_K_sigma(result) / gyro_K_sigma(samples))
     assert np.median(ratios) > 3.0, np.round(np.percentile(ratios, [0, 50, 100]), 1)
     assert len(np.concatenate(errors["samples"])) == 20 * 24
+    print_K_sigmas(results)
     assert_honest(errors)
 
 
@@ -77,6 +100,7 @@ def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store, part: s
     units' own residuals alone: spread 0.7..1.4, none beyond 5 in either mode
     (tests/service/calibration/test_gls.py shows independent windows are not)."""
     errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
+    results: dict[str, list[RunResult]] = {"windows": [], "samples": []}
     for run in range(10):
         station = sim_station(2, seed=run + 31)
         station = station.model_copy(
@@ -87,6 +111,9 @@ def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store, part: s
         samples = resolved(store, result, "samples", part=part)
         errors["windows"].append(normalised_errors(result, truths))
         errors["samples"].append(normalised_errors(samples, truths))
+        results["windows"].append(result)
+        results["samples"].append(samples)
+    print_K_sigmas(results)
     assert_honest(errors)
 
 
@@ -109,6 +136,7 @@ def test_the_rapid_plan_is_honest_and_keeps_its_predicted_sigmas(store: Store) -
                 for record in solved.calibrations.values()
                 for name in (f"{triad}.K.{axis}{axis}" for axis in "xyz")
             ]
+            print(f"{mode} mode {triad} K measured/predicted: {np.round(ratios, 2)}")
             assert 0.8 < float(np.median(ratios)) < 1.2, (mode, triad, np.round(ratios, 2))
 
 

@@ -8,7 +8,8 @@
 2. One run of the paper plans on the in-process bench (1 slot, 200x); its
    windows are then solved in each mode several times on one core (BLAS
    threads 1): median and worst per slot, and 16 slots in a row, which is what
-   a 16-slot run's solve costs (slots are solved one after another).
+   a 16-slot run's solve costs (slots are solved one after another); and its
+   K diagonal sigmas in each mode beside the plan check's prediction.
 """
 
 from __future__ import annotations
@@ -77,17 +78,28 @@ def solve_times(repeats: int) -> None:
         store.close()
     rate = sum(w.rate_moments is not None for w in windows)
     print(f"\nsolve of one slot's {len(windows)} windows ({rate} with samples), one core:")
+    predicted = check_plan([search.profile(name) for name in PAPER_PLANS], station).triads
     for mode in SOLVER_MODES:
         times = []
         for _ in range(repeats):
             started = time.perf_counter()
-            solve_windows(windows, True, None, mode)
+            solutions = solve_windows(windows, True, None, mode)
             times.append(time.perf_counter() - started)
         median = statistics.median(times)
         print(
             f"  {mode:8s} median {median * 1e3:7.1f} ms, worst {max(times) * 1e3:7.1f} ms; "
             f"16 slots {16 * median:5.1f} s"
         )
+        for triad, solution in solutions.items():
+            design = predicted[triad]
+            assert design is not None
+            expected = design.samples_sigma if mode == "samples" else design.sigma
+            measured = [solution.K_sigma[k, k] * 1e6 for k in range(3)]
+            planned = [expected[f"{triad}.K.{axis}{axis}"] for axis in "xyz"]
+            print(
+                f"    {triad} K diagonal sigma {' / '.join(f'{m:.1f}' for m in measured)} ppm, "
+                f"predicted {' / '.join(f'{p:.1f}' for p in planned)}"
+            )
 
 
 def main() -> None:

@@ -177,7 +177,7 @@ class CalibrationView(BaseModel):
     failures: list[LimitFailure]
     params: dict[str, ParameterView]
     bias_drift: dict[str, Estimate] = Field(description="m/s^2/s or rad/s/s.")
-    lever_arm: dict[str, Estimate] = Field(
+    lever_arm_error: dict[str, Estimate] = Field(
         default_factory=dict,
         description="m, body frame: the estimated lever arm minus the station file's "
         "(samples mode with accelerometer rate windows; else empty).",

@@ -11,8 +11,9 @@ accelerometer's static windows in either mode).
 The solver ``mode`` is "windows" (the window means alone, the paper's method)
 or "samples": each triad then also uses every sample of its rate windows
 (``samples_solver.py``), the accelerometer's with the slot's lever-arm error
-estimated jointly (its rate windows recorded before their accelerometer moments
-were are left out).
+estimated jointly. Rate windows recorded before they kept accelerometer moments
+are left out of the accelerometer; a triad none of whose windows has moments is
+solved as in the windows mode.
 """
 
 from __future__ import annotations
@@ -123,10 +124,8 @@ def solve_windows(
         terms = () if noise is None or triad not in noise else noise[triad].instability
         stated = None if span is None or not terms else instability_covariance(terms, *span)
         try:
-            if mode == "samples":
-                moments = [
-                    w.rate_moments if triad == "gyro" else w.force_moments for w in rows.windows
-                ]
+            moments = [w.rate_moments if triad == "gyro" else w.force_moments for w in rows.windows]
+            if mode == "samples" and any(moment is not None for moment in moments):
                 solutions[triad] = solve_samples(
                     rows.reference, rows.measured, rows.standard_error, moments, times, stated, span
                 )
@@ -157,19 +156,22 @@ def calibration_record(
     solutions = solve_windows(windows, bias_drift, noise, mode)
     params: dict[str, ParameterEstimate] = {}
     drift: dict[str, ParameterEstimate] = {}
-    lever_arm: dict[str, ParameterEstimate] = {}
+    lever_arm_error: dict[str, ParameterEstimate] = {}
     condition: dict[str, float] = {}
     for triad, solution in solutions.items():
         for name, (estimate, sigma) in flatten(triad, solution).items():
             params[name] = ParameterEstimate(estimate, sigma)
         for name, (estimate, sigma) in flatten_drift(triad, solution).items():
             drift[name] = ParameterEstimate(estimate, sigma)
-        condition[triad] = report_condition(triad, triad_rows(windows, triad, mode).reference)
-        if solution.lever_arm is not None and solution.lever_arm_sigma is not None:
+        # the paper's design [1, x]: its windows-mode rows in either mode
+        condition[triad] = report_condition(triad, triad_rows(windows, triad).reference)
+        if solution.lever_arm_error is not None and solution.lever_arm_error_sigma is not None:
             for axis, estimate, sigma in zip(
-                AXIS_NAMES, solution.lever_arm, solution.lever_arm_sigma, strict=True
+                AXIS_NAMES, solution.lever_arm_error, solution.lever_arm_error_sigma, strict=True
             ):
-                lever_arm[f"{triad}.lever_arm.{axis}"] = ParameterEstimate(estimate, sigma)
+                lever_arm_error[f"{triad}.lever_arm_error.{axis}"] = ParameterEstimate(
+                    estimate, sigma
+                )
     return CalibrationRecord(
         serial=serial,
         version=0,
@@ -182,5 +184,5 @@ def calibration_record(
         window_ids=[w.id for w in windows if w.id is not None],
         bias_drift=drift,
         solver_mode=mode,
-        lever_arm=lever_arm,
+        lever_arm_error=lever_arm_error,
     )

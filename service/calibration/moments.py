@@ -58,8 +58,9 @@ BLOCK_S = 1.0
 class RateMoments:
     """Centred per-sample moments of one rate window (see the module docstring).
 
-    Shapes, with q = ``NUISANCE_COUNT`` and ``a`` the output axis: ``rr`` (3, 3)
-    = sum r~ r~^T; ``ry`` (a, 3) = sum y~_a r~; ``rn`` (a, 3, q) = sum r~ N~_a;
+    Shapes, with q = ``NUISANCE_COUNT``, ``a`` the output axis and m the reference's
+    values (3, or 12 with a lever arm): ``rr`` (m, m) = sum r~ r~^T; ``ry`` (a, m) =
+    sum y~_a r~; ``rn`` (a, m, q) = sum r~ N~_a;
     ``nn`` (a, q, q) = sum N~_a^T N~_a; ``ny`` (a, q) = sum N~_a y~_a; ``yy``
     (a,) = sum y~_a^2. ``state`` (q,) is the nuisance's value at which the
     references were evaluated; ``prior_sigma`` (q,) its prior 1-sigma about
@@ -108,7 +109,7 @@ class RateMoments:
         return 3.0 * self.phase_shift_rad(self.time_base_sigma)
 
     def weights(self) -> FloatArray:
-        """Per output axis, the weight of one centred sample (1 / rad^2 s^-2)."""
+        """Per output axis, the weight of one centred sample (1 / the output's unit squared)."""
         result: FloatArray = 1.0 / (self.white_variance * self.long_run_factor)
         return result
 
@@ -258,12 +259,13 @@ def rate_moments(
     centred = _Centred.of(extended, measured, _nuisance_columns(time_base_columns, sample_time_s))
     free = np.concatenate([time_base_prior_sigma, np.full(3, np.inf)]) > 0.0
     residual = np.empty_like(centred.measured)
+    white = np.empty(3)
     for axis in range(3):
         basis = np.column_stack([centred.reference, centred.nuisance[:, axis, free]])
         observed = centred.measured[:, axis]
-        residual[:, axis] = observed - basis @ np.linalg.lstsq(basis, observed, rcond=None)[0]
-    parameters = int(np.linalg.matrix_rank(centred.reference)) + int(np.count_nonzero(free))
-    white = np.sum(residual**2, axis=0) / max(n - 1 - parameters, 1)
+        coefficients, _, rank, _ = np.linalg.lstsq(basis, observed, rcond=None)
+        residual[:, axis] = observed - basis @ coefficients
+        white[axis] = np.sum(residual[:, axis] ** 2) / max(n - 1 - int(rank), 1)
     return _moments(
         centred,
         time_base_state,

@@ -85,7 +85,7 @@ class CalibrationRecord:
     (version ``limits_version``), fixed when the version is created; None when
     the part has no limits on file. ``solver_mode`` is how the solver used the windows:
     "windows" (their means, the paper's method) or "samples" (``samples_solver.py``).
-    ``lever_arm`` (``accel.lever_arm.{axis}``, m, body frame) is the estimated lever
+    ``lever_arm_error`` (``accel.lever_arm_error.{axis}``, m, body frame) is the estimated lever
     arm minus the slot's configured one, when the samples mode used the
     accelerometer's rate windows.
     """
@@ -107,4 +107,4 @@ class CalibrationRecord:
     passed: bool | None = None
     failures: list[dict[str, Any]] = field(default_factory=list)
     solver_mode: SolverMode = "windows"
-    lever_arm: dict[str, ParameterEstimate] = field(default_factory=dict)
+    lever_arm_error: dict[str, ParameterEstimate] = field(default_factory=dict)

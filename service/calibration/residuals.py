@@ -1,8 +1,8 @@
 """Sensor errors per window before and after applying a calibration, in report units.
 
-Per window a triad was solved from (the solver's own selection: accel static
-windows, gyro every window), with measured and reference vectors in the body
-frame (SI):
+Per window a triad is solved from in the windows mode (accel static windows,
+gyro every window: a rotating window's accelerometer mean needs the samples
+mode's lever arm), with measured and reference vectors in the body frame (SI):
 
     before = measured - reference
     after  = K^-1 (measured - b) - reference

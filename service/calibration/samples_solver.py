@@ -16,11 +16,11 @@ which is where the references were evaluated):
 The nuisance (time offset, clock scale, table axes' phases and a bias trend per
 window) is estimated with K and b, so the time-alignment uncertainty is in the
 sigmas. The accelerometer's rate windows add the slot's lever-arm error ``d``
-(3, m, body frame; ``moments.py``) through ``K L d``: linear once K is fixed, so
-the solve is repeated with K from the last one until K settles (each pass
-changes the term by ``dK L d``, a few hundredths of the last change). A weak
-prior (``LEVER_ARM_PRIOR_M``) holds the components no rotation of the plan can
-see (``w x (w x d)`` is blind to ``d`` along ``w``).
+(3, m, body frame) through ``K L d``, bilinear in K and d: Gauss-Newton about
+the last solve's K and d (``lever_arm.py``) until neither moves by more than
+``LEVER_SETTLED`` of its sigma. A weak prior (``LEVER_ARM_PRIOR_M``) holds the
+components no rotation of the plan can see (``w x (w x d)`` is blind to ``d``
+along ``w``).
 
 A window whose samples do not fit the joint solution keeps only its mean
 (``REJECT_SIGMAS``); an accelerometer rate window is then left out, since its
@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from turncal.service.calibration.gls import whiten
+from turncal.service.calibration.lever_arm import LeverPoint
 from turncal.service.calibration.moments import RateMoments
 from turncal.service.calibration.noise_model import BiasInstability, instability_covariance
 from turncal.service.calibration.solver import SolverError, TriadSolution, solve_triad
@@ -53,10 +54,10 @@ linearly, and the neglected second-order term is about half this squared (2 ppm)
 LEVER_ARM_PRIOR_M = 1.0
 """Prior 1-sigma of a slot's lever-arm error (m): no fixture is a metre off, and the
 prior decides only what the data cannot see."""
-LEVER_PASSES = 6
-"""Most solves with K re-linearised in the lever-arm term (it settles in two or three)."""
-LEVER_SETTLED = 1e-10
-"""Change of K (absolute) below which another pass would not move the lever-arm term."""
+LEVER_PASSES = 8
+"""Most Gauss-Newton solves of the lever-arm term (it settles in two or three)."""
+LEVER_SETTLED = 1e-3
+"""Largest change of K and d between two solves, in their sigmas, once settled."""
 REJECT_SIGMAS = 6.0
 """A rate window's centred samples whose chi^2 exceeds its degrees of freedom by this many
 of its standard deviations do not follow the joint solution (a time base caught in the
@@ -68,13 +69,13 @@ is kept, and the solve is repeated."""
 class _Layout:
     """Where each unknown sits: b (3), drift (3, optional), K row-major (9), the lever-arm
     error (3, when any window has one), then the free nuisance of each window with
-    moments. ``lever_gain`` is the K at which the lever-arm term is linearised and
-    ``time_origin_s`` the time a drifting bias refers to."""
+    moments. ``point`` is where the lever-arm term is linearised and ``time_origin_s``
+    the time a drifting bias refers to."""
 
     drift: bool
     lever: bool
     nuisance: list[NDArray[np.int64]]
-    lever_gain: FloatArray
+    point: LeverPoint
     time_origin_s: float
 
     @property
@@ -93,23 +94,23 @@ class _Layout:
     def size(self) -> int:
         return self.k_offset + 9 + len(self.lever_index) + sum(len(i) for i in self.nuisance)
 
-    def columns(self, axis: int, moment: RateMoments) -> tuple[NDArray[np.int64], FloatArray]:
+    def columns(
+        self, axis: int, moment: RateMoments
+    ) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
         """The unknowns that output axis ``axis`` of ``moment``'s samples carry (its K row,
-        and the lever-arm error) and the map from the moment's reference to their design
-        (``design = reference @ map``: ``K L d`` with K at ``lever_gain``)."""
+        and the lever-arm error), the map from the moment's reference to their design and
+        the vector whose product with the reference is added to the measured value
+        (``LeverPoint.sample_map``)."""
         row = self.k_row(axis)
         k = np.arange(row.start, row.stop)
         if not moment.has_lever:
-            return k, np.eye(3)
-        mapping = np.zeros((12, 6))
-        mapping[:3, :3] = np.eye(3)
-        for column in range(3):
-            mapping[3 + 3 * column : 6 + 3 * column, 3:] = self.lever_gain[axis, column] * np.eye(3)
-        return np.concatenate([k, self.lever_index]), mapping
+            return k, np.eye(3), np.zeros(3)
+        mapping, shift = self.point.sample_map(axis)
+        return np.concatenate([k, self.lever_index]), mapping, shift
 
 
 def _layout(
-    moments: Sequence[RateMoments | None], lever_gain: FloatArray, time_origin_s: float | None
+    moments: Sequence[RateMoments | None], point: LeverPoint, time_origin_s: float | None
 ) -> _Layout:
     drift = time_origin_s is not None
     lever = any(moment is not None and moment.has_lever for moment in moments)
@@ -119,7 +120,7 @@ def _layout(
         count = 0 if moment is None else int(np.count_nonzero(moment.prior_sigma > 0.0))
         indices.append(np.arange(start, start + count))
         start += count
-    return _Layout(drift, lever, indices, lever_gain, time_origin_s or 0.0)
+    return _Layout(drift, lever, indices, point, time_origin_s or 0.0)
 
 
 def _mean_design(
@@ -128,19 +129,25 @@ def _mean_design(
     moments: Sequence[RateMoments | None],
     time_s: FloatArray | None,
     layout: _Layout,
-) -> FloatArray:
-    """(n, size) design of one output axis's window means."""
+) -> tuple[FloatArray, FloatArray]:
+    """(n, size) design of one output axis's window means, and (n,) what the lever-arm
+    term's linearisation adds to the measured means."""
     design = np.zeros((len(reference), layout.size))
+    shifts = np.zeros(len(reference))
     design[:, axis] = 1.0
     if time_s is not None:
         design[:, 3 + axis] = time_s - layout.time_origin_s
     design[:, layout.k_row(axis)] = reference
     for row, (moment, index) in enumerate(zip(moments, layout.nuisance, strict=True)):
-        if moment is not None:
-            design[row, index] = moment.mean_sensitivity[axis, moment.prior_sigma > 0.0]
-        if moment is not None and moment.lever_mean is not None:
-            design[row, layout.lever_index] = (layout.lever_gain @ moment.lever_mean)[axis]
-    return design
+        if moment is None:
+            continue
+        design[row, index] = moment.mean_sensitivity[axis, moment.prior_sigma > 0.0]
+        if moment.lever_mean is not None:
+            columns, mapping, shift = layout.columns(axis, moment)
+            mean = np.concatenate([reference[row], moment.lever_mean.ravel()])
+            design[row, columns] = mean @ mapping
+            shifts[row] = mean @ shift
+    return design, shifts
 
 
 def _time_origin(time_s: FloatArray, moments: Sequence[RateMoments | None]) -> float:
@@ -179,21 +186,21 @@ def _normal_equations(
     moments: Sequence[RateMoments | None],
     time_s: FloatArray | None,
     mean_covariance: list[FloatArray],
-    lever_gain: FloatArray,
+    point: LeverPoint,
     time_origin_s: float | None,
 ) -> _NormalEquations:
     """The means (each output axis with its (n, n) covariance), the samples and the priors;
     a bias drift's time origin ``time_origin_s`` (None: as ``_time_origin`` finds it)."""
     if time_s is not None and time_origin_s is None:
         time_origin_s = _time_origin(time_s, moments)
-    layout = _layout(moments, lever_gain, None if time_s is None else time_origin_s)
+    layout = _layout(moments, point, None if time_s is None else time_origin_s)
     equations = _NormalEquations(
         layout, np.zeros((layout.size, layout.size)), np.zeros(layout.size), []
     )
     for axis in range(3):
-        design = _mean_design(axis, reference, moments, time_s, layout)
+        design, shift = _mean_design(axis, reference, moments, time_s, layout)
         covariance = np.diag(_mean_variance(axis, standard_error, moments)) + mean_covariance[axis]
-        white = whiten(design, measured[:, axis], covariance)
+        white = whiten(design, measured[:, axis] + shift, covariance)
         equations.information += white.design.T @ white.design
         equations.right += white.design.T @ white.observed
         equations.whitened.append((white.design, white.observed))
@@ -225,17 +232,19 @@ def solve_samples(
     span_s: tuple[FloatArray, FloatArray] | None = None,
 ) -> TriadSolution:
     """Solve one triad from window means (n, 3) and the rate windows' moments (None: a
-    window with its mean only, such as a static one); arguments as ``solve_triad``."""
+    window with its mean only, such as a static one); arguments as ``solve_triad``.
+    Moments with a lever arm (the accelerometer's) add the slot's lever-arm error."""
     if len(moments) != len(reference):
         raise SolverError(f"{len(moments)} moments for {len(reference)} windows")
-    extra, gain = _windows_fit(reference, measured, standard_error, moments, time_s, stated, span_s)
+    extra, K = _windows_fit(reference, measured, standard_error, moments, time_s, stated, span_s)
+    point = LeverPoint.at(K)
     n = len(reference)
     correlated = []
     for axis in range(3):
-        covariance = np.zeros((n, n)) if stated is None else stated
+        wander = np.zeros((n, n)) if stated is None else stated
         if span_s is not None:
-            covariance = covariance + instability_covariance(extra[axis], *span_s)
-        correlated.append(covariance)
+            wander = wander + instability_covariance(extra[axis], *span_s)
+        correlated.append(wander)
     kept = list(moments)
     used = np.ones(n, dtype=bool)
     rejected = []
@@ -255,8 +264,8 @@ def solve_samples(
                 standard_error[rows],
                 chosen,
                 times,
-                [covariance[np.ix_(rows, rows)] for covariance in correlated],
-                gain,
+                [wander[np.ix_(rows, rows)] for wander in correlated],
+                point,
                 origin,
             )
             factor = _factor(equations.information)
@@ -266,12 +275,18 @@ def solve_samples(
                 break
             kept[rows[worst]], used[rows[worst]] = _set_aside(kept[rows[worst]])
             rejected.append(int(rows[worst]))
-        k = equations.layout.k_offset
-        settled = estimate[k : k + 9].reshape(3, 3)
-        if not equations.layout.lever or np.max(np.abs(settled - gain)) < LEVER_SETTLED:
+        covariance = cho_solve(factor, np.eye(equations.layout.size))
+        if not equations.layout.lever:
             break
-        gain = settled
-    covariance = cho_solve(factor, np.eye(equations.layout.size))
+        moved = _lever_point_change(estimate, covariance, point, equations.layout)
+        point = _lever_point(estimate, equations.layout)
+        if moved < LEVER_SETTLED:
+            break
+    else:
+        raise SolverError(
+            f"the lever-arm error did not settle in {LEVER_PASSES} solves (the last moved K "
+            f"or it by {moved:.3g} of its sigma)"
+        )
     variance_factor = _variance_factors(estimate, equations.whitened, chosen, equations.layout)
     covariance *= max(1.0, float(np.max(variance_factor)))
     solution = _solution(
@@ -286,6 +301,23 @@ def solve_samples(
         variance_factor,
     )
     return dataclasses.replace(solution, samples_rejected=tuple(sorted(rejected)))
+
+
+def _lever_point(estimate: FloatArray, layout: _Layout) -> LeverPoint:
+    """The solve's K and lever-arm error, where the next solve is linearised."""
+    k = layout.k_offset
+    return LeverPoint(estimate[k : k + 9].reshape(3, 3), estimate[layout.lever_index])
+
+
+def _lever_point_change(
+    estimate: FloatArray, covariance: FloatArray, point: LeverPoint, layout: _Layout
+) -> float:
+    """How far the solve moved K and the lever-arm error from ``point``, in their sigmas."""
+    k = layout.k_offset
+    chosen = np.concatenate([np.arange(k, k + 9), layout.lever_index])
+    before = np.concatenate([point.K.ravel(), point.error_m])
+    sigma = np.sqrt(np.diag(covariance)[chosen])
+    return float(np.max(np.abs(estimate[chosen] - before) / sigma))
 
 
 def _set_aside(moment: RateMoments | None) -> tuple[None, bool]:
@@ -337,7 +369,7 @@ def predicted_sigma(
         moments,
         time_s,
         [zeros] * 3,
-        np.eye(3),
+        LeverPoint.at(np.eye(3)),
         None,
     )
     factor = _factor(equations.information)
@@ -357,15 +389,15 @@ def _add_samples(
     free = moment.prior_sigma > 0.0
     weights = moment.weights()
     for axis in range(3):
-        columns, mapping = layout.columns(axis, moment)
+        columns, mapping, shift = layout.columns(axis, moment)
         w = weights[axis]
         information[np.ix_(columns, columns)] += w * mapping.T @ moment.rr @ mapping
         cross = w * mapping.T @ moment.rn[axis][:, free]
         information[np.ix_(columns, index)] += cross
         information[np.ix_(index, columns)] += cross.T
         information[np.ix_(index, index)] += w * moment.nn[axis][np.ix_(free, free)]
-        right[columns] += w * mapping.T @ moment.ry[axis]
-        right[index] += w * moment.ny[axis][free]
+        right[columns] += w * mapping.T @ (moment.ry[axis] + moment.rr @ shift)
+        right[index] += w * (moment.ny[axis] + moment.rn[axis].T @ shift)[free]
     prior = moment.prior_sigma[free]
     bounded = np.isfinite(prior)
     information[index[bounded], index[bounded]] += 1.0 / prior[bounded] ** 2
@@ -379,9 +411,12 @@ def _centred_chi2(
     free = moment.prior_sigma > 0.0
     chi2 = np.empty(3)
     for axis in range(3):
-        columns, mapping = layout.columns(axis, moment)
+        columns, mapping, shift = layout.columns(axis, moment)
         x = np.concatenate([estimate[columns], estimate[index]])
-        linear = np.concatenate([mapping.T @ moment.ry[axis], moment.ny[axis][free]])
+        ry = moment.ry[axis] + moment.rr @ shift
+        ny = moment.ny[axis] + moment.rn[axis].T @ shift
+        yy = moment.yy[axis] + 2.0 * shift @ moment.ry[axis] + shift @ moment.rr @ shift
+        linear = np.concatenate([mapping.T @ ry, ny[free]])
         cross = mapping.T @ moment.rn[axis][:, free]
         quadratic = np.block(
             [
@@ -389,7 +424,7 @@ def _centred_chi2(
                 [cross.T, moment.nn[axis][np.ix_(free, free)]],
             ]
         )
-        sum_squares = moment.yy[axis] - 2.0 * x @ linear + x @ quadratic @ x
+        sum_squares = yy - 2.0 * x @ linear + x @ quadratic @ x
         chi2[axis] = moment.weights()[axis] * sum_squares
     return chi2
 
@@ -444,10 +479,10 @@ def _solution(
 ) -> TriadSolution:
     sigma = np.sqrt(np.diag(covariance))
     k = slice(layout.k_offset, layout.k_offset + 9)
-    predicted = np.column_stack(
-        [_mean_design(axis, reference, moments, time_s, layout) @ estimate for axis in range(3)]
-    )
-    residuals = measured - predicted
+    residuals = np.empty_like(measured)
+    for axis in range(3):
+        design, shift = _mean_design(axis, reference, moments, time_s, layout)
+        residuals[:, axis] = measured[:, axis] + shift - design @ estimate
     return TriadSolution(
         bias=estimate[:3].copy(),
         K=estimate[k].reshape(3, 3).copy(),
@@ -459,6 +494,6 @@ def _solution(
         bias_drift=estimate[3:6].copy() if layout.drift else None,
         bias_drift_sigma=sigma[3:6].copy() if layout.drift else None,
         extra=extra,
-        lever_arm=estimate[layout.lever_index].copy() if layout.lever else None,
-        lever_arm_sigma=sigma[layout.lever_index].copy() if layout.lever else None,
+        lever_arm_error=estimate[layout.lever_index].copy() if layout.lever else None,
+        lever_arm_error_sigma=sigma[layout.lever_index].copy() if layout.lever else None,
     )

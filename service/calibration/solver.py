@@ -44,7 +44,8 @@ class TriadSolution:
     ``extra`` is, per output axis, the Gauss-Markov terms of the wander the
     residuals asked for beyond the stated noise (``gls.py``; empty: none).
     ``samples_rejected`` are the rows whose samples the samples mode set aside
-    (``samples_solver.py``), their means kept. ``lever_arm`` is the error of the
+    (``samples_solver.py``): a gyro window's mean is kept, an accelerometer rate
+    window is left out. ``lever_arm_error`` is the error of the
     slot's configured lever arm (m, body frame) that the samples mode estimated from
     the accelerometer's rate windows, None when it was not.
     """
@@ -60,8 +61,8 @@ class TriadSolution:
     bias_drift_sigma: FloatArray | None = None
     extra: tuple[tuple[BiasInstability, ...], ...] = ()
     samples_rejected: tuple[int, ...] = ()
-    lever_arm: FloatArray | None = None
-    lever_arm_sigma: FloatArray | None = None
+    lever_arm_error: FloatArray | None = None
+    lever_arm_error_sigma: FloatArray | None = None
 
     def apply(self, measured: FloatArray) -> FloatArray:
         """Calibrated input ``x_hat = K^-1 (y - b)`` for outputs of shape (..., 3)."""

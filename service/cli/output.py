@@ -82,10 +82,10 @@ def print_units(out: Console, result: RunResult, truths: Truths | None) -> None:
                 for name, value in record.bias_drift.items()
             )
             out.print(f"bias drift (mg/h, deg/h per h): {drifts}")
-        if record.lever_arm:
+        if record.lever_arm_error:
             levers = ", ".join(
                 f"{name} {value.estimate * 1e3:+.3f}±{value.sigma * 1e3:.3f}"
-                for name, value in record.lever_arm.items()
+                for name, value in record.lever_arm_error.items()
             )
             out.print(f"lever arm minus the station file's (mm): {levers}")
         rms, condition = record.residual_rms, record.condition

@@ -12,9 +12,10 @@ Both solver modes are predicted. Each planned rate window is sampled at
 the density gives at that rate. The windows mode adds to each mean the sigma its
 reference gets from the window's own time-base fit (offset and clock scale);
 the samples mode solves K, b and each window's time offset and clock scale
-jointly (``calibration/samples_solver.py``), and the accelerometer's rate windows
-join its static ones, with the slot's lever-arm error free. The table axes' phases are taken
-as known (a single-frame read; drives read one after another add a little), and
+jointly (``calibration/samples_solver.py``), the accelerometer's rate windows
+beside its static ones with the slot's lever-arm error free. The table axes'
+phases are taken as known (a single-frame read; drives read one after another
+add a little), and
 the time offset's prior is the host's few milliseconds of latency spread or the
 slowest slot's sample period, whichever is larger, as the clock map makes it (a
 simulated bench run faster than real time can have a wider spread in table
@@ -339,12 +340,12 @@ def _accel_samples_sigmas(
     means, and each rate window's mean and samples with the lever-arm error free."""
     table = PlannedTable.of(station)
     g = g_local(station.site)
-    windows = [PlannedWindow.of(table, step, density, g) for _, _, _, step in rate_steps if step]
+    steps = [step for _, _, _, step in rate_steps if step is not None]
+    windows = [PlannedWindow.of(table, step, density, g) for step in steps]
     reference = np.array([row[0] for row in rows] + [w.reference.mean(axis=0) for w in windows])
-    dwell = np.array([row[1] for row in rows] + [row[1] for row in rate_steps if row[3]])
-    time = None
-    if station.solver.bias_drift:
-        time = np.array([row[2] for row in rows] + [row[2] for row in rate_steps if row[3]])
+    both = [*rows, *rate_steps]
+    dwell = np.array([row[1] for row in both])
+    time = np.array([row[2] for row in both]) if station.solver.bias_drift else None
     error = np.repeat((density / np.sqrt(dwell))[:, None], 3, axis=1)
     moments = [None] * len(rows) + [window.moments() for window in windows]
     return predicted_sigma(reference, error, moments, time)

@@ -281,7 +281,7 @@ def _v5_lever_arm(conn: Connection) -> None:
     samples mode estimated from them. Both nullable: stored before, there were none."""
     json = JSON().compile(dialect=conn.dialect)
     conn.exec_driver_sql(f"ALTER TABLE windows ADD COLUMN force_moments {json}")
-    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN lever_arm {json}")
+    conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN lever_arm_error {json}")
 
 
 MIGRATIONS: Final[tuple[Migration, ...]] = (

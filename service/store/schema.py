@@ -138,7 +138,7 @@ calibrations = Table(
     Column("passed", Integer),
     Column("failures", JSON),
     Column("solver_mode", String),
-    Column("lever_arm", JSON),
+    Column("lever_arm_error", JSON),
     UniqueConstraint("serial", "version"),
     sqlite_autoincrement=True,
 )

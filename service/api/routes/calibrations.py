@@ -68,7 +68,7 @@ def calibration_view(store: Store, record: CalibrationRecord) -> dict[str, Any]:
         "failures": record.failures,
         "params": {name: parameter_view(name, value) for name, value in record.params.items()},
         "bias_drift": record.bias_drift,
-        "lever_arm": record.lever_arm,
+        "lever_arm_error": record.lever_arm_error,
         "residual_rms": record.residual_rms,
         "condition": record.condition,
         "window_ids": record.window_ids,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from turncal.service.calibration import kinematics
-from turncal.service.calibration.moments import rate_moments
+from turncal.service.calibration.moments import RateMoments, rate_moments
 from turncal.service.calibration.samples_solver import solve_samples
 from turncal.service.calibration.solver import TriadSolution, flatten
 
@@ -27,7 +27,9 @@ GEOMETRY = kinematics.Geometry()
 RATES_DEG_S = ((90.0, 30.0, 20.0), (-60.0, 45.0, -15.0), (120.0, -20.0, 40.0), (30.0, 10.0, 80.0))
 
 
-def force_at(angles_deg: np.ndarray, rates_deg_s: np.ndarray, lever_m: np.ndarray):
+def force_at(
+    angles_deg: np.ndarray, rates_deg_s: np.ndarray, lever_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Specific force (n, 3) with ``lever_m`` and its derivative per metre (n, 3, 3)."""
     gimbal = np.deg2rad(angles_deg)
     gimbal_rate = np.broadcast_to(np.deg2rad(rates_deg_s), gimbal.shape)
@@ -40,7 +42,9 @@ def force_at(angles_deg: np.ndarray, rates_deg_s: np.ndarray, lever_m: np.ndarra
     return force, kinematics.lever_arm_sensitivity(rate, accel)
 
 
-def simulate(seed: int, spoiled: int | None = None):
+def simulate(
+    seed: int, spoiled: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RateMoments | None], np.ndarray]:
     """Solver inputs of one run and the truth (b, K, lever arm); with ``spoiled``, that rate
     window's samples follow another K (as from a table that did not turn as read)."""
     rng = np.random.default_rng(seed)
@@ -90,10 +94,10 @@ def simulate(seed: int, spoiled: int | None = None):
 
 
 def normalised(solution: TriadSolution, truth: np.ndarray) -> np.ndarray:
-    assert solution.lever_arm is not None and solution.lever_arm_sigma is not None
+    assert solution.lever_arm_error is not None and solution.lever_arm_error_sigma is not None
     values = np.array(list(flatten("accel", solution).values()))
-    estimate = np.concatenate([values[:, 0], solution.lever_arm])
-    sigma = np.concatenate([values[:, 1], solution.lever_arm_sigma])
+    estimate = np.concatenate([values[:, 0], solution.lever_arm_error])
+    sigma = np.concatenate([values[:, 1], solution.lever_arm_error_sigma])
     result: np.ndarray = (estimate - truth) / sigma
     return result
 
@@ -106,8 +110,8 @@ def test_K_b_and_the_lever_arm_error_are_honest() -> None:
         *inputs, truth = simulate(seed)
         solution = solve_samples(*inputs)
         errors.append(normalised(solution, truth))
-        assert solution.lever_arm_sigma is not None
-        sigmas.append(solution.lever_arm_sigma)
+        assert solution.lever_arm_error_sigma is not None
+        sigmas.append(solution.lever_arm_error_sigma)
     values = np.concatenate(errors)
     summary = f"std {values.std():.2f}, worst {np.abs(values).max():.2f}"
     print(summary, f"lever arm sigma {np.median(sigmas) * 1e3:.3f} mm")

@@ -43,12 +43,12 @@ def test_a_lever_arm_the_station_file_does_not_know_is_estimated(store: Store) -
         errors = normalised_errors(solved, truths)
         print(f"{solved.calibrations[1].solver_mode}: worst {np.max(np.abs(errors)):.2f}")
         assert len(errors) == 48 and np.max(np.abs(errors)) < 4.0, np.round(errors, 1)
-    assert all(not record.lever_arm for record in result.calibrations.values())
+    assert all(not record.lever_arm_error for record in result.calibrations.values())
     for slot, record in samples.calibrations.items():
         stored = store.calibration(record.serial, record.version)
-        assert stored.lever_arm == record.lever_arm
+        assert stored.lever_arm_error == record.lever_arm_error
         for axis, true in zip("xyz", LEVER_ARMS_M[slot - 1], strict=True):
-            estimate = record.lever_arm[f"accel.lever_arm.{axis}"]
+            estimate = record.lever_arm_error[f"accel.lever_arm_error.{axis}"]
             error = (estimate.estimate - true) / estimate.sigma
             print(f"slot {slot} lever arm {axis}: {estimate.estimate * 1e3:.3f} mm, {error:+.2f}")
             assert abs(error) < 4.0 and estimate.sigma < 1e-3

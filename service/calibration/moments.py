@@ -294,10 +294,12 @@ def planned_moments(
     white_variance: float,
     rotation_rad_s: float,
     lever: FloatArray | None = None,
+    time_base_sigma: FloatArray | None = None,
 ) -> RateMoments:
     """The moments a planned window would have (for predicted sigmas): the measured values
     taken as the reference, white noise of ``white_variance`` per sample (SI units
-    squared); ``lever`` as in ``rate_moments``."""
+    squared); ``lever`` as in ``rate_moments``, ``time_base_sigma`` (5,) the window's
+    own time-base fit's 1-sigma (None: zero)."""
     nuisance = _nuisance_columns(time_base_columns, sample_time_s)
     return _moments(
         _Centred.of(_extended(reference, lever), reference, nuisance),
@@ -305,7 +307,7 @@ def planned_moments(
         time_base_prior_sigma,
         np.full(3, white_variance),
         np.ones(3),
-        np.zeros(5),
+        np.zeros(5) if time_base_sigma is None else time_base_sigma,
         rotation_rad_s,
         sample_time_s,
         None if lever is None else lever.mean(axis=0),

@@ -359,15 +359,21 @@ def predicted_sigma(
     moments: Sequence[RateMoments | None],
     time_s: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """1-sigma of b (3,) and K (3, 3) that planned windows would give under white noise."""
-    n = len(reference)
-    zeros = np.zeros((n, n))
+    """1-sigma of b (3,) and K (3, 3) that planned windows would give under white noise;
+    a window whose own time base is too uncertain for its samples is set aside as
+    ``solve_samples`` sets it aside."""
+    kept, used = list(moments), np.ones(len(reference), dtype=bool)
+    for row, moment in enumerate(moments):
+        if moment is not None and moment.phase_uncertainty_rad() > MAX_PHASE_RAD:
+            kept[row], used[row] = _set_aside(moment)  # as ``solve_samples`` does
+    rows = np.flatnonzero(used)
+    zeros = np.zeros((len(rows), len(rows)))
     equations = _normal_equations(
-        reference,
-        np.zeros_like(reference),
-        standard_error,
-        moments,
-        time_s,
+        reference[rows],
+        np.zeros_like(reference[rows]),
+        standard_error[rows],
+        [kept[row] for row in rows],
+        None if time_s is None else time_s[rows],
         [zeros] * 3,
         LeverPoint.at(np.eye(3)),
         None,

@@ -187,8 +187,9 @@ class PlannedWindow:
         variance = density**2 * sample_rate
         return cls(angles, reference, columns, time, prior, variance, rotation, lever)
 
-    def moments(self) -> RateMoments:
-        """The centred samples this window would give (for the samples mode)."""
+    def moments(self, time_base_sigma: FloatArray | None = None) -> RateMoments:
+        """The centred samples this window would give (for the samples mode), with the
+        1-sigma (5,) of the window's own time-base fit (the gyro's: ``time_base_sigma``)."""
         return planned_moments(
             self.reference,
             self.columns,
@@ -197,7 +198,26 @@ class PlannedWindow:
             self.white_variance,
             self.rotation,
             self.lever,
+            time_base_sigma,
         )
+
+    def time_base_covariance(self) -> FloatArray:
+        """Covariance of the free time-base parameters from the window's own fit (as
+        ``estimate_time_base`` fits it: the measured values against the reference, each
+        axis's affine map projected out)."""
+        free = self.prior > 0.0
+        basis = np.column_stack([np.ones(len(self.time)), self.reference])
+        derivatives = [self.columns[:, :, k] for k in range(self.columns.shape[2])]
+        jacobian = time_base_jacobian(basis, derivatives, free)
+        information = jacobian.T @ jacobian / self.white_variance
+        information += np.diag(1.0 / self.prior[free] ** 2)
+        return np.asarray(np.linalg.inv(information), dtype=np.float64)
+
+    def time_base_sigma(self) -> FloatArray:
+        """1-sigma (5,; 0 where held) of the window's own time-base fit."""
+        sigma = np.zeros(len(self.prior))
+        sigma[self.prior > 0.0] = np.sqrt(np.diag(self.time_base_covariance()))
+        return sigma
 
     def reference_variance(self) -> FloatArray:
         """Variance (rad^2/s^2, IMU axes) of this window mean's reference from the window's
@@ -205,12 +225,7 @@ class PlannedWindow:
         reference, each axis's affine map projected out), which the windows mode adds to the
         mean's noise."""
         free = self.prior > 0.0
-        basis = np.column_stack([np.ones(len(self.time)), self.reference])
-        derivatives = [self.columns[:, :, k] for k in range(self.columns.shape[2])]
-        jacobian = time_base_jacobian(basis, derivatives, free)
-        information = jacobian.T @ jacobian / self.white_variance
-        information += np.diag(1.0 / self.prior[free] ** 2)
-        covariance = np.linalg.inv(information)
+        covariance = self.time_base_covariance()
         sensitivity = self.columns[:, :, free].mean(axis=0)
         variance: FloatArray = np.einsum("ai,ij,aj->a", sensitivity, covariance, sensitivity)
         return variance
@@ -288,9 +303,11 @@ def _triad(
     density: float,
     station: StationConfig,
     rate_steps: Sequence[Row] = (),
+    gyro_density: float = 0.0,
 ) -> TriadDesign:
     """One triad's design; the accelerometer's samples mode adds ``rate_steps``'s samples
-    (the gyro's rows of rate steps, for their times and steps)."""
+    (the gyro's rows of rate steps, for their times and steps; the gyro's noise density
+    ``gyro_density``, rad/s/sqrt(Hz), for their time bases)."""
     reference = np.array([row[0] for row in rows])
     dwell = np.array([row[1] for row in rows])
     time = np.array([row[2] for row in rows]) if station.solver.bias_drift else None
@@ -306,7 +323,8 @@ def _triad(
         standard = np.sqrt(parameter_covariance(design, dwell / density**2).diagonal())
         K_sigma = np.broadcast_to(standard[-3:], (3, 3))
         sigma = _report(triad, np.full(3, standard[0]), K_sigma)
-        samples_sigma = _report(triad, *_accel_samples_sigmas(rows, rate_steps, density, station))
+        samples = _accel_samples_sigmas(rows, rate_steps, density, gyro_density, station)
+        samples_sigma = _report(triad, *samples)
     condition = design_condition(reference / unit)
     return TriadDesign(len(rows), rank, condition, sigma, samples_sigma)
 
@@ -329,25 +347,35 @@ def _gyro_sigmas(
         ]
     )
     windows_mode = predicted_sigma(reference, with_time_base, [None] * len(rows), time)
-    moments = [None if window is None else window.moments() for window in windows]
+    moments = [
+        None if window is None else window.moments(window.time_base_sigma()) for window in windows
+    ]
     return windows_mode, predicted_sigma(reference, error, moments, time)
 
 
 def _accel_samples_sigmas(
-    rows: list[Row], rate_steps: Sequence[Row], density: float, station: StationConfig
+    rows: list[Row],
+    rate_steps: Sequence[Row],
+    density: float,
+    gyro_density: float,
+    station: StationConfig,
 ) -> tuple[FloatArray, FloatArray]:
     """Predicted accelerometer b and K sigmas (SI units) in the samples mode: the static
-    means, and each rate window's mean and samples with the lever-arm error free."""
+    means, and each rate window's mean and samples with the lever-arm error free (its
+    time base fitted to the gyro's samples, as a reduction fits it)."""
     table = PlannedTable.of(station)
     g = g_local(station.site)
     steps = [step for _, _, _, step in rate_steps if step is not None]
     windows = [PlannedWindow.of(table, step, density, g) for step in steps]
+    time_bases = [PlannedWindow.of(table, step, gyro_density).time_base_sigma() for step in steps]
     reference = np.array([row[0] for row in rows] + [w.reference.mean(axis=0) for w in windows])
     both = [*rows, *rate_steps]
     dwell = np.array([row[1] for row in both])
     time = np.array([row[2] for row in both]) if station.solver.bias_drift else None
     error = np.repeat((density / np.sqrt(dwell))[:, None], 3, axis=1)
-    moments = [None] * len(rows) + [window.moments() for window in windows]
+    moments = [None] * len(rows) + [
+        window.moments(sigma) for window, sigma in zip(windows, time_bases, strict=True)
+    ]
     return predicted_sigma(reference, error, moments, time)
 
 
@@ -368,7 +396,7 @@ def check_plan(
             triads[triad] = None
             continue
         steps = rate_steps if triad == "accel" else []
-        design = _triad(triad, rows, densities[triad], station, steps)
+        design = _triad(triad, rows, densities[triad], station, steps, densities["gyro"])
         triads[triad] = design
         if design.rank < 4:
             errors.append(f"{triad}: design matrix has rank {design.rank} < 4 ({design.rows} rows)")

@@ -83,12 +83,16 @@ def middle_spin_plan() -> list[Profile]:
     return [profile]
 
 
-def test_a_plan_only_the_samples_determine_is_refused_in_the_windows_mode() -> None:
+def test_a_plan_whose_samples_the_solver_would_set_aside_is_refused_in_both_modes() -> None:
+    """The middle axis spins fast: each window's own time base is then nearly degenerate
+    with K (a time shift of a vector turning about the middle axis is a turn of the
+    frame), so the solver sets its samples aside, and the plan check predicts that:
+    the gyro K is determined in neither mode (a check of the linearisation against the
+    joint solution instead would keep them; not built)."""
     plan = middle_spin_plan()
-    with pytest.raises(PlanRefused, match=r"not determined.*samples mode determines"):
-        accept_plan(plan, STATION)
-    accepted = accept_plan(plan, STATION.with_solver_mode("samples"))
-    assert accepted.steps == 8
+    for station in (STATION, STATION.with_solver_mode("samples")):
+        with pytest.raises(PlanRefused, match=r"gyro.K.* not determined"):
+            accept_plan(plan, station)
 
 
 def test_a_plan_whose_predicted_sigma_fails_the_part_is_refused() -> None:

@@ -118,9 +118,11 @@ def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store, part: s
 
 
 def test_the_rapid_plan_is_honest_and_keeps_its_predicted_sigmas(store: Store) -> None:
-    """The 14-minute plan, two units at 100x: within 4 sigma in both modes, and the median
-    ratio of measured to predicted K diagonal sigmas within 20 % for each triad."""
-    station = sim_station(2, speed=100.0, seed=41)
+    """The 14-minute plan, two units at 50x: within 4 sigma in both modes, and the median
+    ratio of measured to predicted K diagonal sigmas within 20 % for each triad (at 100x
+    the host's latencies, a hundred times longer in table time, took one run's median
+    to 1.28)."""
+    station = sim_station(2, speed=50.0, seed=41)
     result, truths = calibrate(station, store, ["0E000001", "0E000002"], ("rapid",))
     predicted = check_plan([load_profile("rapid")], station).triads
     for solved in (result, resolved(store, result, "samples")):

@@ -98,7 +98,8 @@ class WindowView(BaseModel):
 
     Vectors are in the IMU's axes: specific force m/s^2, angular rate rad/s;
     table angles deg, rates deg/s; times s; temperature degrees Celsius. Every field
-    of the record but its ``rate_moments`` (the samples mode's solver input).
+    of the record but its ``rate_moments`` and ``force_moments`` (the samples mode's
+    solver input).
     """
 
     id: int | None

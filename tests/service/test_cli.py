@@ -143,7 +143,7 @@ def test_profile_check_shows_both_modes_and_judges_a_target() -> None:
     assert "windows mode reaches it: K sigma up to 1.00x" in paper.stdout
     assert "samples mode reaches it" in paper.stdout
     rows = [line for line in paper.stdout.splitlines() if "│ x " in line and "samples" in line]
-    assert len(rows) == 1  # a samples row for the gyro; the accel's is the same in both modes
+    assert len(rows) == 2  # a samples row per triad (the accel's from its rate windows too)
     quick = ["profile", "check", "accel-24", "gyro-quick", "--target", "paper"]
     windows = runner.invoke(app, [*quick, "--mode", "windows"])
     assert windows.exit_code == 1

@@ -87,7 +87,8 @@ def test_a_completed_run_as_the_station_sees_it(
         assert slot["calibration"]["passed"] is True and slot["calibration"]["failures"] == []
     stored = live.store.windows(run_id)
     assert [w["id"] for w in windows] == [w.id for w in stored]
-    served = {field.name for field in dataclasses.fields(WindowRecord)} - {"rate_moments"}
+    moments = {"rate_moments", "force_moments"}
+    served = {field.name for field in dataclasses.fields(WindowRecord)} - moments
     assert set(windows[0]) == served
 
 

@@ -154,8 +154,14 @@ def _time_origin(time_s: FloatArray, moments: Sequence[RateMoments | None]) -> f
     """The time the bias refers to with a drift: the mean time of the windows whose
     reference needs no lever arm (the accelerometer's static windows, as in the windows
     mode, so that both modes' biases refer to one instant)."""
-    plain = np.array([m is None or not m.has_lever for m in moments], dtype=bool)
+    plain = _without_lever(moments)
     return float(time_s[plain].mean() if plain.any() else time_s.mean())
+
+
+def _without_lever(moments: Sequence[RateMoments | None]) -> NDArray[np.bool_]:
+    """Per window, whether its mean's reference needs no lever arm (static windows, the
+    gyro's)."""
+    return np.array([moment is None or not moment.has_lever for moment in moments], dtype=bool)
 
 
 def _mean_variance(
@@ -340,7 +346,7 @@ def _windows_fit(
     REML finds there (per output axis) and its K, where the lever-arm term is first
     linearised (identity when the means alone cannot be solved; the samples may still
     resolve K)."""
-    plain = np.array([m is None or not m.has_lever for m in moments], dtype=bool)
+    plain = _without_lever(moments)
     times = None if time_s is None else time_s[plain]
     covariance = None if stated is None else stated[np.ix_(plain, plain)]
     span = None if span_s is None else (span_s[0][plain], span_s[1][plain])

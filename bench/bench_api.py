@@ -38,6 +38,7 @@ def start_service(folder: Path, speed: float) -> tuple[subprocess.Popen[str], st
     )
     key = created.stdout.strip().splitlines()[-1]
     serve = [*command, "serve", "--sim", "--port", "0", "--db", str(db), "--speed", str(speed)]
+    serve.append("--no-access-log")  # the figures, not a line per request
     process = subprocess.Popen(serve, stdout=subprocess.PIPE, text=True)
     assert process.stdout is not None
     ready, _, _ = select.select([process.stdout], [], [], 60.0)

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, Literal
 
 import uvicorn
 from fastapi import FastAPI
@@ -32,6 +32,8 @@ from turncal.service.store.runs import SlotRequest
 
 SIM_SERIALS = {1: "0000A001", 2: "0000A002"}  # fixed, so that the README's example can name them
 DEFAULT_SIM_SPEED = 100.0
+LogLevel = Literal["critical", "error", "warning", "info", "debug"]
+ACCESS_FORMAT = '%(asctime)s %(client_addr)s "%(request_line)s" %(status_code)s'
 
 
 class ServeError(RuntimeError):
@@ -64,6 +66,36 @@ def build_engine(
     return RunEngine(station, store, drivers, raw_dir=raw_dir)
 
 
+def logging_config(level: LogLevel, access_log: bool) -> dict[str, Any]:
+    """Logging of the service, all on standard error (standard output has the ready line).
+
+    turncal's and uvicorn's messages at ``level``; with ``access_log``, one line
+    per request whatever the level: time, client, request line, status.
+    """
+    stream = {"class": "logging.StreamHandler", "stream": "ext://sys.stderr"}
+    return {
+        "version": 1,
+        "disable_existing_loggers": False,
+        "formatters": {
+            "default": {"format": "%(asctime)s %(levelname)s %(name)s: %(message)s"},
+            "access": {"()": "uvicorn.logging.AccessFormatter", "fmt": ACCESS_FORMAT},
+        },
+        "handlers": {
+            "default": stream | {"formatter": "default"},
+            "access": stream | {"formatter": "access"},
+        },
+        "loggers": {
+            "turncal": {"handlers": ["default"], "level": level.upper(), "propagate": False},
+            "uvicorn": {"handlers": ["default"], "level": level.upper(), "propagate": False},
+            "uvicorn.access": {
+                "handlers": ["access"] if access_log else [],
+                "level": "INFO" if access_log else "CRITICAL",
+                "propagate": False,
+            },
+        },
+    }
+
+
 def base_url(server: uvicorn.Server) -> str:
     """``http://HOST:PORT`` of the first socket the server listens on."""
     host, port = server.servers[0].sockets[0].getsockname()[:2]
@@ -77,14 +109,23 @@ class Service:
     Port 0 takes a free port; ``url`` is set once the server listens.
     """
 
-    def __init__(self, app: FastAPI, host: str = "127.0.0.1", port: int = 8000) -> None:
+    def __init__(
+        self,
+        app: FastAPI,
+        host: str = "127.0.0.1",
+        port: int = 8000,
+        log_level: LogLevel = "warning",
+        access_log: bool = False,
+    ) -> None:
         self.app = app
         limits: ServiceConfig = app.state.engine.station.service
         config = uvicorn.Config(
             app,
             host=host,
             port=port,
-            log_level="warning",
+            log_config=logging_config(log_level, access_log),
+            log_level=None,  # set by log_config, the access log apart
+            access_log=access_log,
             lifespan="on",
             http="h11",  # its size limit covers the request line and headers together
             h11_max_incomplete_event_size=limits.max_header_bytes,
@@ -152,10 +193,12 @@ def serve(
     bench: AbstractContextManager[StationConfig],
     host: str,
     port: int,
+    log_level: LogLevel = "warning",
+    access_log: bool = True,
 ) -> None:
     """``turncal serve`` on the station ``bench`` yields: the ready line, then serve until
     SIGTERM or SIGINT; the bench is left (a simulator child stopped) on the way out."""
     exit_on_sigterm()
     with bench as station:
         app = create_app(build_engine(station, store, raw_dir))
-        asyncio.run(Service(app, host, port).run(print_ready))
+        asyncio.run(Service(app, host, port, log_level, access_log).run(print_ready))

@@ -49,6 +49,21 @@ export async function api(path, { method = "GET", body, key } = {}) {
   return response.json();
 }
 
+const NEXT_LINK = /<([^>]+)>;\s*rel="next"/;
+
+/** Every item of a paged list (GET /api/v1 + path): its pages followed by their next links. */
+export async function apiAll(path) {
+  const items = [];
+  let url = `/api/v1${path}`;
+  while (url) {
+    const response = await fetch(url, { headers: authHeaders() });
+    if (!response.ok) throw new ApiError(response.status, await problemOf(response));
+    items.push(...(await response.json()));
+    url = NEXT_LINK.exec(response.headers.get("Link") || "")?.[1];
+  }
+  return items;
+}
+
 /**
  * The key's role. No endpoint states it, so: GET /keys answers 200 for an admin key, and
  * its 403 problem names the role of any other key ("key 'x' has the station role").

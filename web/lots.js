@@ -1,6 +1,6 @@
 // Lots: the list with each lot's counts, and one lot's units.
 
-import { api, download, openDocument } from "./api.js";
+import { apiAll, download, openDocument } from "./api.js";
 import { badge, errorBox, h, table, fill } from "./dom.js";
 
 /** The lot report: HTML in a new tab, PDF and CSV as downloads (all fetched with the key). */
@@ -20,7 +20,7 @@ function reportLink(lot) {
 export function renderLots(container) {
   const box = h("section", { class: "card wide" }, h("h1", {}, "Lots"), h("p", {}, "Loading…"));
   container.append(h("div", { class: "grid" }, box));
-  api("/lots").then((lots) => {
+  apiAll("/lots").then((lots) => {
     fill(box, h("h1", {}, "Lots"), lots.length ? h("div", { class: "scroll" }, table(
       ["lot", "part", "units", "calibrated", "passed", "failed", "pending approval", "report"],
       lots.map((l) => [h("a", { href: `#/lots/${encodeURIComponent(l.lot)}` }, l.lot), l.part, String(l.units),
@@ -32,7 +32,7 @@ export function renderLots(container) {
 export function renderLot(container, _context, lot) {
   const box = h("section", { class: "card wide" }, h("h1", {}, `Lot ${lot}`), h("p", {}, "Loading…"));
   container.append(h("div", { class: "grid" }, box));
-  api(`/lots/${encodeURIComponent(lot)}/units`).then((units) => {
+  apiAll(`/lots/${encodeURIComponent(lot)}/units`).then((units) => {
     fill(box, h("h1", {}, `Lot ${lot} `, reportLink(lot)), table(
       ["serial", "part", "active version", "latest version", "verdict", "approval"],
       units.map((u) => [h("a", { href: `#/units/${encodeURIComponent(u.serial)}` }, u.serial), u.part,

@@ -1,6 +1,6 @@
 // Run view: its state, windows, and per slot the calibration with before/after error plots.
 
-import { api } from "./api.js";
+import { api, apiAll } from "./api.js";
 import { calibrationSummary } from "./calibration.js";
 import { runControls } from "./controls.js";
 import { badge, errorBox, fixed, h, table, when, fill } from "./dom.js";
@@ -90,7 +90,7 @@ export function renderRun(container, { canControl }, runIdText) {
   async function load() {
     const loading = ++latestLoad;
     try {
-      const [run, windows] = await Promise.all([api(`/runs/${runId}`), api(`/runs/${runId}/windows`)]);
+      const [run, windows] = await Promise.all([api(`/runs/${runId}`), apiAll(`/runs/${runId}/windows`)]);
       if (loading !== latestLoad) return;
       fill(head, 
         h("h1", {}, `Run ${run.id} `, h("span", { id: "run-status" }, badge(run.status))),

@@ -1,6 +1,6 @@
 // Station view: the table live (dials, angles, rates, mode, interlock), IMU links, the current run.
 
-import { api } from "./api.js";
+import { api, apiAll } from "./api.js";
 import { runControls } from "./controls.js";
 import { badge, duration, errorBox, fixed, h, table, fill } from "./dom.js";
 import { AXES, dials } from "./gimbals.js";
@@ -112,7 +112,7 @@ export function renderStation(container, { canControl }) {
   async function refreshRun(runId) {
     const refresh = ++latestRefresh;
     try {
-      const [run, windows] = await Promise.all([api(`/runs/${runId}`), api(`/runs/${runId}/windows`)]);
+      const [run, windows] = await Promise.all([api(`/runs/${runId}`), apiAll(`/runs/${runId}/windows`)]);
       if (refresh !== latestRefresh) return;
       Object.assign(state, { run, counts: linkCounts(windows), progress: null, etaAt: Date.now() });
     } catch (error) {

@@ -10,9 +10,11 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 
 from turncal.service.api.auth import AuditMiddleware
+from turncal.service.api.caching import ConditionalGet
 from turncal.service.api.limits import EventStreamSlots, RequestLimits
 from turncal.service.api.metrics import HttpMetrics, MetricsMiddleware
 from turncal.service.api.models import Problem
@@ -65,6 +67,12 @@ class StationApi(FastAPI):
         return super().openapi()
 
 
+def operation_id(route: APIRoute) -> str:
+    """A route's OpenAPI operation id: its function's name (``start_run``, ``list_units``),
+    the method name a generated client gives it; stable while the function keeps its name."""
+    return route.name
+
+
 def mount_dashboard(app: FastAPI, web_dir: Path) -> None:
     """Serve ``web_dir`` at ``/`` (``index.html`` for directories) behind every other route.
 
@@ -83,7 +91,8 @@ def create_app(engine: RunEngine, web_dir: Path | None = None) -> FastAPI:
     ``web_dir`` is the dashboard's directory (default: the packaged ``web/``).
     The app's lifespan opens the engine and closes it at shutdown;
     ``app.state.interrupted`` holds the runs found interrupted when it opened.
-    Middleware, outermost first: metrics, audit, request limits (the key before the body).
+    Middleware, outermost first: metrics, audit, request limits (the key before the body),
+    conditional GET.
     """
 
     @asynccontextmanager
@@ -99,6 +108,7 @@ def create_app(engine: RunEngine, web_dir: Path | None = None) -> FastAPI:
         version=system.service_version(),
         description=DESCRIPTION,
         lifespan=lifespan,
+        generate_unique_id_function=operation_id,
     )
     app.state.engine = engine
     app.state.interrupted = []
@@ -107,6 +117,7 @@ def create_app(engine: RunEngine, web_dir: Path | None = None) -> FastAPI:
         app.include_router(router)
     mount_dashboard(app, WEB_DIR if web_dir is None else web_dir)  # last: it takes any path
     install_problem_handlers(app)
+    app.add_middleware(ConditionalGet)
     app.add_middleware(RequestLimits, store=engine.store, limits=engine.station.service)
     app.add_middleware(AuditMiddleware, store=engine.store)
     app.add_middleware(MetricsMiddleware, metrics=HttpMetrics(engine.registry))

@@ -258,6 +258,12 @@ class LotUnit(BaseModel):
     )
 
 
+class UnitSummary(LotUnit):
+    """A unit with its calibration state, as ``GET /units`` lists it."""
+
+    lot: str
+
+
 class TableState(BaseModel):
     """The turntable as last seen: by the running run, or by the monitor between runs."""
 

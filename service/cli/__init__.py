@@ -50,6 +50,7 @@ app.command()(services.serve)
 app.command()(calibrate.solve)
 app.command()(records.units)
 app.command()(records.show)
+app.command()(records.export)
 app.command()(records.report)
 app.add_typer(records.keys_app, name="keys")
 

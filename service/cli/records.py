@@ -1,4 +1,4 @@
-"""Commands that read or amend the store: units, show, report, keys."""
+"""Commands that read or amend the store: units, show, export, report, keys."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from turncal.service.calibration.export_formats import ExportFormat, export_document
 from turncal.service.cli.common import (
     DbOption,
     UsageError,
@@ -100,6 +101,43 @@ def report(
                 f"cannot write the report to {target}: {error.strerror or error}"
             ) from None
         err_console.print(f"lot {lot}: {report_format} report written to {target}", highlight=False)
+
+
+def export(
+    serial: str,
+    export_format: Annotated[ExportFormat, typer.Option("--format", help="json, csv or c.")],
+    version: Annotated[
+        int | None, typer.Option(min=1, help="The version (default: the active one).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Output file (default SERIAL-vVERSION.EXT; - for stdout)."),
+    ] = None,
+    db: DbOption = None,
+) -> None:
+    """Export a calibration version: the bytes of the API's ``.../export?format=F``."""
+    with exit_codes():
+        with opened_store(db, existing=True) as (store, _):
+            if version is None and store.unit(serial) and store.active_version(serial) is None:
+                raise UsageError(
+                    f"unit {serial} has no active calibration version; name one with --version"
+                )
+            record = store.calibration(serial, version)
+            document = export_document(record, store.unit_of_version(record), export_format)
+        if out == Path("-"):
+            sys.stdout.buffer.write(document.text.encode())  # byte for byte: CSV ends lines CRLF
+            return
+        target = out or Path(document.filename)
+        try:
+            target.write_text(document.text, encoding="utf-8")
+        except OSError as error:
+            raise UsageError(
+                f"cannot write the export to {target}: {error.strerror or error}"
+            ) from None
+        err_console.print(
+            f"unit {serial} v{record.version}: {export_format} export written to {target}",
+            highlight=False,
+        )
 
 
 @keys_app.command("create")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 from contextlib import AbstractContextManager, nullcontext
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -25,6 +26,16 @@ from turncal.service.sim.simulator import serve_simulator
 from turncal.service.station.connections import apply_overrides
 
 
+class LogLevelName(StrEnum):
+    """``serve.LogLevel``'s values, here so that parsing options does not load the web stack."""
+
+    critical = "critical"
+    error = "error"
+    warning = "warning"
+    info = "info"
+    debug = "debug"
+
+
 def serve(
     config: ConfigOption = None,
     sim: Annotated[
@@ -38,11 +49,17 @@ def serve(
     turntable: Annotated[str | None, typer.Option(help="DRIVER+URL override.")] = None,
     imu: Annotated[list[str] | None, typer.Option(help="SLOT=FORMAT+URL override.")] = None,
     db: DbOption = None,
+    log_level: Annotated[
+        LogLevelName, typer.Option(case_sensitive=False, help="Level of the logs (on stderr).")
+    ] = LogLevelName.warning,
+    access_log: Annotated[
+        bool, typer.Option(help="One line per request on stderr: client, request, status.")
+    ] = True,
 ) -> None:
     """Serve the REST API (OpenAPI at /docs) until SIGTERM or Ctrl-C.
 
     The first line printed is JSON: the service's url, the station name and the
-    runs found interrupted at start-up.
+    runs found interrupted at start-up. Logs and the access log go to stderr.
     """
     # Imported here: the web stack stays out of the other commands (``turncal sim`` above all).
     from turncal.service.serve import DEFAULT_SIM_SPEED, ServeError, simulated_bench
@@ -57,7 +74,7 @@ def serve(
             bench = nullcontext(apply_overrides(load_station(chosen), turntable, imu or []))
         with opened_store(db) as (store, raw_dir):
             try:
-                serve_station(store, raw_dir, bench, host, port)
+                serve_station(store, raw_dir, bench, host, port, log_level.value, access_log)
             except ServeError as error:
                 fail(str(error), FAULT)
 

@@ -47,12 +47,12 @@ from turncal.service.station.requests import (
 )
 from turncal.service.station.resume import recorded_profiles, reopen_run
 from turncal.service.station.run_control import Progress, RunControl, RunHooks
-from turncal.service.station.run_view import LiveRun, RunView, run_view
+from turncal.service.station.run_view import LiveRun, RunView, run_view, stored_run_view
 from turncal.service.station.runner import RunContext, RunError, carry_out_run, queue_run
 from turncal.service.station.table_hold import AXES, TableHold, TableUnavailable
 from turncal.service.store import Store
 from turncal.service.store.lifecycle import ACTIVE_STATUSES, RunStatus, allowed
-from turncal.service.store.runs import RunRecord, RunRequest
+from turncal.service.store.runs import ProfileRef, RunFilters, RunRecord, RunRequest
 from turncal.service.store.schema import utc_now
 
 __all__ = [
@@ -94,7 +94,8 @@ class RunEngine:
         self._live: LiveRun | None = None
         self._start_lock = asyncio.Lock()
         self._imu_health: dict[int, dict[str, Any]] = {}
-        self._steps_of_run: dict[int, int] = {}
+        self._steps_of_run: dict[int, int] = {}  # of the runs launched here
+        self._steps_of_plan: dict[tuple[tuple[str, ...], tuple[ProfileRef, ...]], int | None] = {}
 
     # -- life of the service ---------------------------------------------------
 
@@ -226,12 +227,26 @@ class RunEngine:
         live = self._live if self._live and self._live.run_id == run_id else None
         return run_view(self.store, run, live, self._total_steps(run))
 
-    def list_runs(
-        self, status: RunStatus | None = None, lot: str | None = None, limit: int = 100
-    ) -> list[RunView]:
-        """Run views, newest first."""
-        found = self.store.runs(station=self.station.name, status=status, lot=lot, limit=limit)
-        return [self.describe_run(run.id) for run in reversed(found)]
+    def list_runs(self, filters: RunFilters | None = None, limit: int = 100) -> list[RunView]:
+        """Views of the newest ``limit`` runs that pass ``filters``, newest first, read in
+        five queries whatever their number. Without a station filter, this station's."""
+        chosen = filters or RunFilters()
+        station = chosen.station or self.station.name
+        found = self.store.runs(station=station, limit=limit, **chosen.store_filters())
+        ids = [run.id for run in found]
+        counts = self.store.window_counts_of(ids)
+        made = self.store.calibrations_of_runs(ids)
+        live = self._live
+        return [
+            stored_run_view(
+                run,
+                counts.get(run.id, ({}, 0)),
+                made.get(run.id, []),
+                live if live is not None and live.run_id == run.id else None,
+                self._total_steps(run),
+            )
+            for run in reversed(found)
+        ]
 
     # -- the table ---------------------------------------------------------------
 
@@ -392,13 +407,20 @@ class RunEngine:
         return RunRecorder(self.store, run_id, self.events)
 
     def _total_steps(self, run: RunRecord) -> int | None:
-        if run.id not in self._steps_of_run:
+        """The steps of the run's plan: known since its launch, or from its profiles (the
+        same names and hashes have the same steps; None when they changed since)."""
+        if run.id in self._steps_of_run:
+            return self._steps_of_run[run.id]
+        names = run.request.profiles if run.request is not None else ()
+        plan = (names, run.profiles)
+        if plan not in self._steps_of_plan:
             try:
                 profiles = recorded_profiles(run, self.search)
             except RunError:
-                return None
-            self._steps_of_run[run.id] = sum(len(p.steps) for p in profiles)
-        return self._steps_of_run[run.id]
+                self._steps_of_plan[plan] = None
+            else:
+                self._steps_of_plan[plan] = sum(len(p.steps) for p in profiles)
+        return self._steps_of_plan[plan]
 
     def _run(self, run_id: int) -> RunRecord:
         try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -96,9 +97,22 @@ def run_view(
     store: Store, run: RunRecord, live: LiveRun | None, total_steps: int | None
 ) -> RunView:
     """The run as the API shows it; ``live`` when it holds the table now."""
-    counts, steps_done = store.window_counts(run.id)
+    counts = store.window_counts(run.id)
+    return stored_run_view(run, counts, store.run_calibrations(run.id), live, total_steps)
+
+
+def stored_run_view(
+    run: RunRecord,
+    window_counts: tuple[dict[int, int], int],
+    calibrations: Sequence[CalibrationRecord],
+    live: LiveRun | None,
+    total_steps: int | None,
+) -> RunView:
+    """The view of a run from what the store holds of it (``Store.window_counts`` and
+    the calibrations made from it), read beforehand: many runs' in a few queries."""
+    counts, steps_done = window_counts
     progress, eta = _progress(run, steps_done, live, total_steps)
-    calibrations = {record.serial: record for record in store.run_calibrations(run.id)}
+    made = {record.serial: record for record in calibrations}
     slots = tuple(
         SlotView(
             slot=slot.slot,
@@ -108,7 +122,7 @@ def run_view(
             status=slot.status,
             reason=slot.reason,
             windows=counts.get(slot.slot, 0),
-            calibration=_verdict(calibrations.get(slot.serial)),
+            calibration=_verdict(made.get(slot.serial)),
         )
         for slot in run.slots
     )

@@ -38,8 +38,28 @@ class AuditTables(StoreBase):
                 )
             )
 
-    def audit(self, limit: int = 100) -> list[dict[str, Any]]:
-        """The newest ``limit`` audit entries, newest first."""
+    def audit(
+        self,
+        limit: int = 100,
+        *,
+        before_id: int | None = None,
+        actor: str | None = None,
+        at_from: str | None = None,
+        at_before: str | None = None,
+    ) -> list[dict[str, Any]]:
+        """The newest ``limit`` audit entries, newest first.
+
+        Only entries older than ``before_id`` (a page's cursor), of one actor,
+        and at or after ``at_from`` and before ``at_before`` (UTC ISO-8601), when given.
+        """
         query = select(audit_log).order_by(audit_log.c.id.desc()).limit(limit)
+        if before_id is not None:
+            query = query.where(audit_log.c.id < before_id)
+        if actor is not None:
+            query = query.where(audit_log.c.actor == actor)
+        if at_from is not None:
+            query = query.where(audit_log.c.at >= at_from)
+        if at_before is not None:
+            query = query.where(audit_log.c.at < at_before)
         with self._read("read the audit log") as conn:
             return [dict(row) for row in conn.execute(query).mappings()]

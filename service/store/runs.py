@@ -138,11 +138,52 @@ class RunRecord:
     def terminal(self) -> bool:
         return self.status in TERMINAL_STATUSES
 
+    def slot_of(self, serial: str) -> RunSlot:
+        """The slot that held the unit ``serial`` in this run."""
+        for slot in self.slots:
+            if slot.serial == serial:
+                return slot
+        raise StoreError(f"run {self.id} has no unit {serial}")
+
     def slot(self, number: int) -> RunSlot:
         for slot in self.slots:
             if slot.slot == number:
                 return slot
         raise StoreError(f"run {self.id} has no slot {number}")
+
+
+@dataclass(frozen=True)
+class RunFilters:
+    """Which runs a listing keeps: each filter given must hold (times UTC ISO-8601).
+
+    A run passes ``lot``, ``part`` or ``serial`` when one of its slots has them;
+    ``created_from`` is inclusive, ``created_before`` exclusive; ``before_id``
+    keeps runs older than that run (a page's cursor).
+    """
+
+    station: str | None = None
+    status: RunStatus | None = None
+    lot: str | None = None
+    part: str | None = None
+    serial: str | None = None
+    created_from: str | None = None
+    created_before: str | None = None
+    before_id: int | None = None
+
+    def store_filters(self) -> dict[str, Any]:
+        """The filters but the station, as keywords of ``RunTables.runs``."""
+        return {
+            name: getattr(self, name)
+            for name in (
+                "status",
+                "lot",
+                "part",
+                "serial",
+                "created_from",
+                "created_before",
+                "before_id",
+            )
+        }
 
 
 class RunTables(StoreBase):
@@ -278,20 +319,41 @@ class RunTables(StoreBase):
         status: RunStatus | None = None,
         lot: str | None = None,
         limit: int | None = None,
+        *,
+        part: str | None = None,
+        serial: str | None = None,
+        created_from: str | None = None,
+        created_before: str | None = None,
+        before_id: int | None = None,
     ) -> list[RunRecord]:
-        """Runs, optionally of one station, status and/or lot, ordered by id.
+        """Runs, ordered by id, of one station, status, lot, part and/or serial if given.
 
-        ``limit`` keeps the newest ``limit`` of them.
+        ``created_from`` and ``created_before`` bound ``created_at`` (UTC ISO-8601,
+        the first inclusive); ``before_id`` keeps runs older than that id, and
+        ``limit`` keeps the newest ``limit`` of the rest: a page, newest last.
         """
         conditions = []
         if station is not None:
             conditions.append(runs.c.station == station)
         if status is not None:
             conditions.append(runs.c.status == status)
-        if lot is not None:
-            conditions.append(
-                runs.c.id.in_(select(run_slots.c.run_id).where(run_slots.c.lot == lot))
+        slot_filters = [
+            column == value
+            for column, value in (
+                (run_slots.c.lot, lot),
+                (run_slots.c.part, part),
+                (run_slots.c.serial, serial),
             )
+            if value is not None
+        ]
+        if slot_filters:
+            conditions.append(runs.c.id.in_(select(run_slots.c.run_id).where(*slot_filters)))
+        if created_from is not None:
+            conditions.append(runs.c.created_at >= created_from)
+        if created_before is not None:
+            conditions.append(runs.c.created_at < created_before)
+        if before_id is not None:
+            conditions.append(runs.c.id < before_id)
         if limit is not None:
             newest = select(runs.c.id).where(*conditions).order_by(runs.c.id.desc()).limit(limit)
             conditions.append(runs.c.id.in_(newest))

@@ -12,7 +12,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from sqlalchemy import Engine, and_, func, insert, select, update
+from sqlalchemy import ColumnElement, Engine, and_, func, insert, select, update
 from sqlalchemy.engine import URL, Connection, make_url
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -107,6 +107,13 @@ class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewT
             row = conn.execute(select(units).where(units.c.serial == serial)).mappings().first()
         return None if row is None else dict(row)
 
+    def unit_of_version(self, record: CalibrationRecord) -> dict[str, Any]:
+        """The unit's row as the version ``record`` found it: with the lot of its run slot."""
+        unit = self.unit(record.serial)
+        if unit is None:
+            raise StoreError(f"unknown unit serial {record.serial}")
+        return unit | {"lot": self.run(record.run_id).slot_of(record.serial).lot}
+
     def units(self, lot: str | None = None) -> list[dict[str, Any]]:
         """All units, or those of one lot, ordered by serial."""
         query = select(units).order_by(units.c.serial)
@@ -115,13 +122,22 @@ class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewT
         with self._read("list units") as conn:
             return [dict(row) for row in conn.execute(query).mappings()]
 
-    def unit_summaries(self, lot: str | None = None) -> list[dict[str, Any]]:
-        """Units (all, or one lot's) by serial with their calibration state, in two queries.
+    def unit_summaries(
+        self,
+        lot: str | Sequence[str] | None = None,
+        *,
+        part: str | None = None,
+        after: str | None = None,
+        limit: int | None = None,
+    ) -> list[dict[str, Any]]:
+        """Units by serial with their calibration state, in two queries.
 
-        Each: serial, part, lot, ``active_version``, ``latest_version``, ``passed``
-        (the verdict of the active version, or of the newest when none is active; None
-        when that newest was revoked, as the lot report counts it) and ``approval``
-        (of the active version).
+        All units, or those of one lot (or of any of several), of one part, with
+        a serial after ``after``; the first ``limit`` of them. Each: serial, part,
+        lot, ``active_version``, ``latest_version``, ``passed`` (the verdict of the
+        active version, or of the newest when none is active; None when that
+        newest was revoked, as the lot report counts it) and ``approval`` (of the
+        active version).
         """
         active, latest = calibrations.alias("active"), calibrations.alias("latest")
         newest = (
@@ -153,8 +169,21 @@ class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewT
             .join(units, units.c.serial == calibrations.c.serial)
             .order_by(calibration_reviews.c.id)
         )
+        conditions: list[ColumnElement[bool]] = []
         if lot is not None:
-            query, reviews = query.where(units.c.lot == lot), reviews.where(units.c.lot == lot)
+            lots = [lot] if isinstance(lot, str) else list(lot)
+            conditions.append(units.c.lot.in_(lots))
+        if part is not None:
+            conditions.append(units.c.part == part)
+        if after is not None:
+            conditions.append(units.c.serial > after)
+        query = query.where(*conditions)
+        if limit is not None:
+            query = query.limit(limit)
+            chosen = select(units.c.serial).where(*conditions).order_by(units.c.serial).limit(limit)
+            reviews = reviews.where(units.c.serial.in_(chosen))
+        else:
+            reviews = reviews.where(*conditions)
         with self._read("summarise units") as conn:
             found = [dict(row) for row in conn.execute(query).mappings()]
             reviewed: dict[str, list[dict[str, Any]]] = {}
@@ -170,6 +199,20 @@ class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewT
             unit["passed"] = None if verdict is None or withdrawn else bool(verdict)
         return found
 
+    def lot_names(
+        self, part: str | None = None, after: str | None = None, limit: int | None = None
+    ) -> list[str]:
+        """The lots that units are registered in, sorted: of one part, after ``after``."""
+        query = select(units.c.lot).distinct().order_by(units.c.lot)
+        if part is not None:
+            query = query.where(units.c.part == part)
+        if after is not None:
+            query = query.where(units.c.lot > after)
+        if limit is not None:
+            query = query.limit(limit)
+        with self._read("list lots") as conn:
+            return list(conn.scalars(query))
+
     # -- windows -------------------------------------------------------------
 
     def add_window(self, record: WindowRecord) -> int:
@@ -182,27 +225,58 @@ class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewT
         with self._write(f"store {what}") as conn:
             return [_insert_window(conn, record) for record in records]
 
-    def windows(self, run_id: int, slot: int | None = None) -> list[WindowRecord]:
-        """The run's windows, or one slot's, ordered by sequence (then slot)."""
+    def windows(
+        self,
+        run_id: int,
+        slot: int | None = None,
+        *,
+        kind: str | None = None,
+        after: tuple[int, int] | None = None,
+        limit: int | None = None,
+    ) -> list[WindowRecord]:
+        """The run's windows ordered by sequence, then slot: all, or one slot's, or one kind's.
+
+        ``after`` (sequence, slot) keeps those after that window; ``limit`` the first
+        ``limit`` of the rest.
+        """
         query = select(windows).where(windows.c.run_id == run_id)
         if slot is not None:
             query = query.where(windows.c.slot == slot)
+        if kind is not None:
+            query = query.where(windows.c.kind == kind)
+        if after is not None:
+            sequence, after_slot = after
+            query = query.where(
+                (windows.c.sequence > sequence)
+                | and_(windows.c.sequence == sequence, windows.c.slot > after_slot)
+            )
         query = query.order_by(windows.c.sequence, windows.c.slot)
+        if limit is not None:
+            query = query.limit(limit)
         with self._read(f"read windows of run {run_id}") as conn:
             rows = conn.execute(query).mappings().all()
         return [window_from_row(row) for row in rows]
 
     def window_counts(self, run_id: int) -> tuple[dict[int, int], int]:
         """Committed windows per slot of a run, and how many steps have any window."""
-        per_slot = select(windows.c.slot, func.count()).where(windows.c.run_id == run_id)
-        steps = select(func.count(func.distinct(windows.c.sequence))).where(
-            windows.c.run_id == run_id
+        return self.window_counts_of([run_id]).get(run_id, ({}, 0))
+
+    def window_counts_of(self, run_ids: Sequence[int]) -> dict[int, tuple[dict[int, int], int]]:
+        """``window_counts`` of many runs in two queries (runs with no window left out)."""
+        chosen = windows.c.run_id.in_(run_ids)
+        per_slot = select(windows.c.run_id, windows.c.slot, func.count()).where(chosen)
+        steps = select(windows.c.run_id, func.count(func.distinct(windows.c.sequence))).where(
+            chosen
         )
-        with self._read(f"count windows of run {run_id}") as conn:
-            counts = {
-                slot: count for slot, count in conn.execute(per_slot.group_by(windows.c.slot))
-            }
-            return counts, int(conn.execute(steps).scalar_one())
+        counts: dict[int, tuple[dict[int, int], int]] = {}
+        with self._read(f"count windows of {len(run_ids)} runs") as conn:
+            for run_id, step_count in conn.execute(steps.group_by(windows.c.run_id)):
+                counts[run_id] = ({}, int(step_count))
+            for run_id, slot, count in conn.execute(
+                per_slot.group_by(windows.c.run_id, windows.c.slot)
+            ):
+                counts[run_id][0][slot] = count
+        return counts
 
     # -- calibrations --------------------------------------------------------
 
@@ -263,13 +337,20 @@ class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewT
 
     def run_calibrations(self, run_id: int) -> list[CalibrationRecord]:
         """The calibration versions made from a run, by serial."""
+        return self.calibrations_of_runs([run_id]).get(run_id, [])
+
+    def calibrations_of_runs(self, run_ids: Sequence[int]) -> dict[int, list[CalibrationRecord]]:
+        """The calibration versions made from each of many runs, by serial, in one query."""
         query = (
             select(calibrations)
-            .where(calibrations.c.run_id == run_id)
+            .where(calibrations.c.run_id.in_(run_ids))
             .order_by(calibrations.c.serial, calibrations.c.version)
         )
-        with self._read(f"read calibrations of run {run_id}") as conn:
-            return [calibration_from_row(row) for row in conn.execute(query).mappings()]
+        found: dict[int, list[CalibrationRecord]] = {}
+        with self._read(f"read calibrations of {len(run_ids)} runs") as conn:
+            for row in conn.execute(query).mappings():
+                found.setdefault(row["run_id"], []).append(calibration_from_row(row))
+        return found
 
     def history(self, serial: str) -> list[CalibrationRecord]:
         """Every calibration version of the unit, oldest first."""

@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import httpx
 
@@ -24,14 +24,19 @@ TIMEOUT_S = 180.0  # a run of the tests' plans that has not ended by then has hu
 
 @contextmanager
 def serve(
-    station: Path, db: Path, where: dict[str, Any]
+    station: Path,
+    db: Path,
+    where: dict[str, Any],
+    options: tuple[str, ...] = (),
+    stderr: IO[str] | None = None,
 ) -> Iterator[tuple[subprocess.Popen[str], dict[str, Any]]]:
-    """``turncal serve`` for the station, pointed at the running simulator."""
+    """``turncal serve`` for the station, pointed at the running simulator, with more
+    ``options``; its standard error to ``stderr`` (None: this process's)."""
     command = [sys.executable, "-m", "turncal.service.cli", "serve", "--config", str(station)]
-    command += ["--db", str(db), "--port", "0", "--turntable", where["turntable"]]
+    command += ["--db", str(db), "--port", "0", "--turntable", where["turntable"], *options]
     for slot, target in where["imu"].items():
         command += ["--imu", f"{slot}={target}"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=stderr, text=True)
     assert process.stdout is not None
     ready, _, _ = select.select([process.stdout], [], [], 60.0)
     line = process.stdout.readline() if ready else ""

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import re
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Path, Query
-from fastapi.responses import JSONResponse, Response
+from fastapi import APIRouter, Body, Depends, Path, Query
+from fastapi.responses import Response
 
 from turncal.service.api import API_PREFIX, EngineDep
 from turncal.service.api.auth import StationKey, TechnicianKey
+from turncal.service.api.caching import IMMUTABLE, immutable, revalidate
 from turncal.service.api.models import (
     ROW_ID_MAX,
     Approval,
@@ -20,6 +20,7 @@ from turncal.service.api.models import (
 from turncal.service.api.problems import problem_responses
 from turncal.service.api.routes.units import Serial, known_unit
 from turncal.service.calibration import exports
+from turncal.service.calibration.export_formats import WRITERS, ExportFormat, export_document
 from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
 from turncal.service.calibration.residuals import calibration_residuals
 from turncal.service.calibration.units import report_scale, report_value
@@ -29,8 +30,6 @@ from turncal.service.store.reviews import approval
 router = APIRouter(prefix=API_PREFIX, tags=["calibrations"])
 
 Version = Annotated[int, Path(ge=1, le=ROW_ID_MAX, description="Calibration version (1, 2, ...).")]
-EXPORT_TYPES = {"json": "application/json", "csv": "text/csv", "c": "text/x-c"}
-UNSAFE_IN_FILENAME = re.compile(r"[^0-9A-Za-z_.-]")
 READ_RESPONSES = problem_responses(401, 403, 404, 422)
 REVIEW_RESPONSES = problem_responses(401, 403, 404, 409, 422)
 
@@ -79,6 +78,7 @@ def calibration_view(store: Store, record: CalibrationRecord) -> dict[str, Any]:
     "/units/{serial}/calibrations",
     response_model=list[CalibrationView],
     responses=READ_RESPONSES,
+    dependencies=[Depends(revalidate)],
 )
 def list_calibrations(serial: Serial, engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
     """Every calibration version of the unit, oldest first."""
@@ -86,7 +86,12 @@ def list_calibrations(serial: Serial, engine: EngineDep, _: StationKey) -> list[
     return [calibration_view(engine.store, record) for record in engine.store.history(serial)]
 
 
-@router.get("/units/{serial}/calibration", response_model=CalibrationView, responses=READ_RESPONSES)
+@router.get(
+    "/units/{serial}/calibration",
+    response_model=CalibrationView,
+    responses=READ_RESPONSES,
+    dependencies=[Depends(revalidate)],
+)
 def active_calibration(serial: Serial, engine: EngineDep, _: StationKey) -> dict[str, Any]:
     """The unit's active calibration (404 when none is active)."""
     return calibration_view(engine.store, engine.store.calibration(serial))
@@ -96,6 +101,7 @@ def active_calibration(serial: Serial, engine: EngineDep, _: StationKey) -> dict
     "/units/{serial}/calibrations/{version}",
     response_model=CalibrationView,
     responses=READ_RESPONSES,
+    dependencies=[Depends(revalidate)],
 )
 def get_calibration(
     serial: Serial, version: Version, engine: EngineDep, _: StationKey
@@ -108,6 +114,7 @@ def get_calibration(
     "/units/{serial}/calibrations/{version}/residuals",
     response_model=CalibrationResiduals,
     responses=READ_RESPONSES,
+    dependencies=[Depends(immutable)],
 )
 def get_residuals(
     serial: Serial, version: Version, engine: EngineDep, _: StationKey
@@ -157,9 +164,9 @@ def revoke_calibration(
         200: {
             "description": "The calibration as JSON, CSV or a C header for firmware.",
             "content": {
-                EXPORT_TYPES["json"]: {"schema": {"type": "object"}},
-                EXPORT_TYPES["csv"]: {"schema": {"type": "string"}},
-                EXPORT_TYPES["c"]: {"schema": {"type": "string"}},
+                WRITERS["json"][1]: {"schema": {"type": "object"}},
+                WRITERS["csv"][1]: {"schema": {"type": "string"}},
+                WRITERS["c"][1]: {"schema": {"type": "string"}},
             },
         },
         **READ_RESPONSES,
@@ -171,18 +178,16 @@ def export_calibration(
     engine: EngineDep,
     _: StationKey,
     export_format: Annotated[
-        Literal["json", "csv", "c"], Query(alias="format", description="json, csv or c.")
+        ExportFormat, Query(alias="format", description="json, csv or c.")
     ] = "json",
 ) -> Response:
-    """Export a version: JSON (with units and format version), CSV, or a C header."""
+    """Export a version: JSON (with units and format version), CSV, or a C header.
+
+    Immutable, as the version is: the lot is the one the version was calibrated in.
+    """
     record = engine.store.calibration(serial, version)
-    unit = known_unit(engine.store, serial)
-    if export_format == "json":
-        return JSONResponse(exports.calibration_json(record, unit))
-    stem = UNSAFE_IN_FILENAME.sub("_", f"{serial}-v{version}")
-    if export_format == "csv":
-        text, filename = exports.calibration_csv(record, unit), f"{stem}.csv"
-    else:
-        text, filename = exports.calibration_c_header(record, unit), f"{stem}.h"
-    disposition = {"Content-Disposition": f'attachment; filename="{filename}"'}
-    return Response(text, media_type=EXPORT_TYPES[export_format], headers=disposition)
+    document = export_document(record, engine.store.unit_of_version(record), export_format)
+    headers = {"Cache-Control": IMMUTABLE}
+    if export_format != "json":
+        headers["Content-Disposition"] = f'attachment; filename="{document.filename}"'
+    return Response(document.text, media_type=document.media_type, headers=headers)

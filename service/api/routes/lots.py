@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import Response
 
 from turncal.service.api import API_PREFIX, EngineDep
 from turncal.service.api.auth import StationKey
 from turncal.service.api.models import LotSummary, LotUnit
+from turncal.service.api.paging import Cursor, Limit, link_next, page_of, text_cursor
 from turncal.service.api.problems import ApiProblem, problem_responses
 from turncal.service.reports import MEDIA_TYPES, ReportFormat, report_filename
 
@@ -41,10 +42,23 @@ def lot_summaries(units: list[dict[str, Any]]) -> list[dict[str, Any]]:
     ]
 
 
-@router.get("/lots", response_model=list[LotSummary], responses=problem_responses(401, 403))
-def list_lots(engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
-    """Every lot: its units, how many are calibrated, passed, failed, awaiting approval."""
-    return lot_summaries(engine.store.unit_summaries())
+@router.get("/lots", response_model=list[LotSummary], responses=problem_responses(401, 403, 422))
+def list_lots(
+    request: Request,
+    response: Response,
+    engine: EngineDep,
+    _: StationKey,
+    part: Annotated[str | None, Query(min_length=1, max_length=64)] = None,
+    cursor: Cursor = None,
+    limit: Limit = 100,
+) -> list[dict[str, Any]]:
+    """Lots by name: units, calibrated, passed, failed, awaiting approval (``Link``: next)."""
+    names = engine.store.lot_names(part, text_cursor(cursor), limit + 1)
+    page = page_of(names, limit, str)
+    link_next(request, response, page.next_key)
+    if not page.items:
+        return []
+    return lot_summaries(engine.store.unit_summaries(page.items))
 
 
 @router.get(
@@ -52,12 +66,23 @@ def list_lots(engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
     response_model=list[LotUnit],
     responses=problem_responses(401, 403, 404, 422),
 )
-def lot_units(lot: Lot, engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
-    """The lot's units by serial: active and newest version, verdict, approval (404: no units)."""
-    units = engine.store.unit_summaries(lot)
-    if not units:
+def lot_units(
+    lot: Lot,
+    request: Request,
+    response: Response,
+    engine: EngineDep,
+    _: StationKey,
+    cursor: Cursor = None,
+    limit: Limit = 1000,
+) -> list[dict[str, Any]]:
+    """The lot's units by serial: active and newest version, verdict, approval (404: none)."""
+    after = text_cursor(cursor)
+    units = engine.store.unit_summaries(lot, after=after, limit=limit + 1)
+    if not units and after is None:
         raise ApiProblem(404, "not-found", f"unknown lot {lot}", lot=lot)
-    return [{name: unit[name] for name in LOT_UNIT_FIELDS} for unit in units]
+    page = page_of(units, limit, lambda unit: str(unit["serial"]))
+    link_next(request, response, page.next_key)
+    return [{name: unit[name] for name in LOT_UNIT_FIELDS} for unit in page.items]
 
 
 @router.get(

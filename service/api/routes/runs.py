@@ -14,11 +14,23 @@ from turncal.service.api import API_PREFIX, EngineDep
 from turncal.service.api.auth import StationKey, TechnicianKey, note_audit
 from turncal.service.api.limits import EventStreamSlots
 from turncal.service.api.models import ROW_ID_MAX, StartRun, WindowView
+from turncal.service.api.paging import (
+    Before,
+    Cursor,
+    From,
+    Limit,
+    id_cursor,
+    link_next,
+    page_of,
+    pair_cursor,
+    stored_time,
+)
 from turncal.service.api.problems import problem_responses
+from turncal.service.calibration.records import WindowKind
 from turncal.service.station.engine import Event, RunEngine
 from turncal.service.station.run_view import RunView
 from turncal.service.store.lifecycle import TERMINAL_STATUSES, RunStatus
-from turncal.service.store.runs import RunRequest, SlotRequest
+from turncal.service.store.runs import RunFilters, RunRequest, SlotRequest
 
 router = APIRouter(prefix=API_PREFIX, tags=["runs"])
 
@@ -79,16 +91,43 @@ async def start_run(
     return view
 
 
+Text = Annotated[str | None, Query(min_length=1, max_length=64)]
+
+
 @router.get("/runs", response_model=list[RunView], responses=problem_responses(401, 403, 422))
 async def list_runs(
+    request: Request,
+    response: Response,
     engine: EngineDep,
     _: StationKey,
     status: RunStatus | None = None,
-    lot: Annotated[str | None, Query(max_length=64)] = None,
-    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    lot: Text = None,
+    part: Text = None,
+    serial: Annotated[
+        str | None, Query(min_length=1, max_length=64, description="A unit in it.")
+    ] = None,
+    station: Annotated[
+        str | None, Query(min_length=1, max_length=64, description="Default: this one.")
+    ] = None,
+    created_from: From = None,
+    created_before: Before = None,
+    cursor: Cursor = None,
+    limit: Limit = 100,
 ) -> list[RunView]:
-    """Runs, newest first."""
-    return engine.list_runs(status, lot, limit)
+    """Runs, newest first (by id), a page at a time (``Link: <...>; rel="next"``)."""
+    filters = RunFilters(
+        station=station,
+        status=status,
+        lot=lot,
+        part=part,
+        serial=serial,
+        created_from=stored_time(created_from),
+        created_before=stored_time(created_before),
+        before_id=id_cursor(cursor),
+    )
+    page = page_of(engine.list_runs(filters, limit + 1), limit, lambda view: view.id)
+    link_next(request, response, page.next_key)
+    return page.items
 
 
 @router.get(
@@ -104,10 +143,24 @@ async def get_run(run_id: RunId, engine: EngineDep, _: StationKey) -> RunView:
     response_model=list[WindowView],
     responses=problem_responses(401, 403, 404, 422),
 )
-async def list_windows(run_id: RunId, engine: EngineDep, _: StationKey) -> list[dict[str, Any]]:
-    """The run's committed windows, every slot."""
+async def list_windows(
+    run_id: RunId,
+    request: Request,
+    response: Response,
+    engine: EngineDep,
+    _: StationKey,
+    slot: Annotated[int | None, Query(ge=0, le=ROW_ID_MAX)] = None,
+    kind: WindowKind | None = None,
+    cursor: Cursor = None,
+    limit: Limit = 1000,
+) -> list[dict[str, Any]]:
+    """The run's committed windows by sequence, then slot, a page at a time (``Link``)."""
     engine.describe_run(run_id)
-    return [dataclasses.asdict(window) for window in engine.store.windows(run_id)]
+    after = pair_cursor(cursor)
+    found = engine.store.windows(run_id, slot, kind=kind, after=after, limit=limit + 1)
+    page = page_of(found, limit, lambda window: (window.sequence, window.slot))
+    link_next(request, response, page.next_key)
+    return [dataclasses.asdict(window) for window in page.items]
 
 
 COMMAND_RESPONSES = problem_responses(401, 403, 404, 409, 422)

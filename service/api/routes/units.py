@@ -1,20 +1,23 @@
-"""Units: a serial's part, lot and active calibration version."""
+"""Units: every unit with its calibration state, a page at a time; one serial's record."""
 
 from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter, Path, Query, Request, Response
 
 from turncal.service.api import API_PREFIX, EngineDep
 from turncal.service.api.auth import StationKey
-from turncal.service.api.models import UnitView
+from turncal.service.api.models import UnitSummary, UnitView
+from turncal.service.api.paging import Cursor, Limit, link_next, page_of, text_cursor
 from turncal.service.api.problems import ApiProblem, problem_responses
 from turncal.service.store import Store
 
 router = APIRouter(prefix=API_PREFIX, tags=["units"])
 
 Serial = Annotated[str, Path(min_length=1, max_length=64, description="Unit serial.")]
+Text = Annotated[str | None, Query(min_length=1, max_length=64)]
+UNIT_SUMMARY_FIELDS = tuple(UnitSummary.model_fields)
 
 
 def known_unit(store: Store, serial: str) -> dict[str, Any]:
@@ -32,3 +35,21 @@ def get_unit(serial: Serial, engine: EngineDep, _: StationKey) -> dict[str, Any]
     """A unit and its active calibration version (null when none is active)."""
     unit = known_unit(engine.store, serial)
     return unit | {"active_version": engine.store.active_version(serial)}
+
+
+@router.get("/units", response_model=list[UnitSummary], responses=problem_responses(401, 403, 422))
+def list_units(
+    request: Request,
+    response: Response,
+    engine: EngineDep,
+    _: StationKey,
+    lot: Text = None,
+    part: Text = None,
+    cursor: Cursor = None,
+    limit: Limit = 100,
+) -> list[dict[str, Any]]:
+    """Units by serial with active and newest version, verdict and approval (``Link``: next)."""
+    found = engine.store.unit_summaries(lot, part=part, after=text_cursor(cursor), limit=limit + 1)
+    page = page_of(found, limit, lambda unit: str(unit["serial"]))
+    link_next(request, response, page.next_key)
+    return [{name: unit[name] for name in UNIT_SUMMARY_FIELDS} for unit in page.items]

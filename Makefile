@@ -30,7 +30,7 @@ debian-packages:
 # build/typecheck/turncal: links named as the installed packages are.
 typecheck: $(BIN)/turncal
 	@mkdir -p build/typecheck/turncal
-	@for folder in service drivers; do ln -sfn ../../../$$folder build/typecheck/turncal/$$folder; done
+	@for folder in client service drivers; do ln -sfn ../../../$$folder build/typecheck/turncal/$$folder; done
 	$(BIN)/mypy
 
 lint: $(BIN)/turncal
@@ -50,6 +50,7 @@ bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_mtdata2.py
 	$(BIN)/python bench/bench_can_imu.py
 	$(BIN)/python bench/bench_api.py
+	$(BIN)/python bench/bench_api_lists.py
 	$(BIN)/python bench/bench_report.py
 	$(BIN)/python bench/bench_sim_bench.py
 	$(BIN)/python bench/bench_samples.py

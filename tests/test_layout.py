@@ -1,7 +1,8 @@
 """The layout is the architecture: layers import downwards only, and the wheel lists every package.
 
 Layers of ``turncal.service`` (docs/design.md section 4), each allowed to import the
-ones named for it; ``turncal.drivers`` imports nothing of ``turncal.service``.
+ones named for it; ``turncal.drivers`` imports nothing of ``turncal.service``, and
+``turncal.client`` (what a line program installs) nothing of turncal but itself.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FOLDERS = {"service": "turncal.service", "drivers": "turncal.drivers"}
 ALLOWED = {
     "calibration": set(),
     "plans": {"calibration"},
@@ -68,6 +68,15 @@ def test_drivers_import_nothing_of_the_service(path: Path) -> None:
     for name in imported(path):
         assert not name.startswith(("turncal.service", "service")), f"{path} imports {name}"
         assert not name.startswith("drivers"), f"{path} imports {name} (use turncal.drivers)"
+
+
+@pytest.mark.parametrize(
+    "path", [*modules("client"), *modules("examples")], ids=lambda p: str(p.relative_to(ROOT))
+)
+def test_the_client_and_its_examples_import_only_the_client(path: Path) -> None:
+    for name in imported(path):
+        if name.startswith(("turncal", "service", "drivers")):
+            assert name.startswith("turncal.client"), f"{path} imports {name}"
 
 
 def test_the_wheel_lists_every_package_folder() -> None:

@@ -48,13 +48,13 @@ CSV_COLUMNS = (
 FloatArray = NDArray[np.float64]
 
 
-def _bias(record: CalibrationRecord, triad: str) -> tuple[FloatArray, FloatArray]:
+def bias_vector(record: CalibrationRecord, triad: str) -> tuple[FloatArray, FloatArray]:
     """(estimate, sigma) of the triad's bias, each (3,), SI."""
     values = [record.params[f"{triad}.b.{axis}"] for axis in AXIS_NAMES]
     return np.array([v.estimate for v in values]), np.array([v.sigma for v in values])
 
 
-def _k_matrix(record: CalibrationRecord, triad: str) -> tuple[FloatArray, FloatArray]:
+def k_matrix(record: CalibrationRecord, triad: str) -> tuple[FloatArray, FloatArray]:
     """(estimate, sigma) of the triad's K, each (3, 3), row = output axis."""
     values = [
         record.params[f"{triad}.K.{row}{column}"] for row in AXIS_NAMES for column in AXIS_NAMES
@@ -64,8 +64,8 @@ def _k_matrix(record: CalibrationRecord, triad: str) -> tuple[FloatArray, FloatA
 
 
 def _triad_json(record: CalibrationRecord, triad: str) -> dict[str, Any]:
-    bias, bias_sigma = _bias(record, triad)
-    K, K_sigma = _k_matrix(record, triad)
+    bias, bias_sigma = bias_vector(record, triad)
+    K, K_sigma = k_matrix(record, triad)
     return {
         "b": bias.tolist(),
         "b_sigma": bias_sigma.tolist(),
@@ -161,8 +161,8 @@ def _c_vector(values: Sequence[float], where: str) -> str:
 
 def _c_arrays(record: CalibrationRecord, triad: str) -> list[str]:
     name = f"TURNCAL_{triad.upper()}"
-    bias = _bias(record, triad)[0].tolist()
-    K_inv = np.linalg.inv(_k_matrix(record, triad)[0]).tolist()
+    bias = bias_vector(record, triad)[0].tolist()
+    K_inv = np.linalg.inv(k_matrix(record, triad)[0]).tolist()
     rows = [f"    {_c_vector(row, f'{name}_K_INV[{k}]')}," for k, row in enumerate(K_inv)]
     return [
         f"static const float {name}_BIAS[3] = {_c_vector(bias, f'{name}_BIAS')};",

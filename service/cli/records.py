@@ -105,7 +105,9 @@ def report(
 
 def export(
     serial: str,
-    export_format: Annotated[ExportFormat, typer.Option("--format", help="json, csv or c.")],
+    export_format: Annotated[
+        ExportFormat, typer.Option("--format", help="turncal's json, csv, c, or a tool's file.")
+    ],
     version: Annotated[
         int | None, typer.Option(min=1, help="The version (default: the active one).")
     ] = None,
@@ -115,7 +117,10 @@ def export(
     ] = None,
     db: DbOption = None,
 ) -> None:
-    """Export a calibration version: the bytes of the API's ``.../export?format=F``."""
+    """Export a calibration version: the bytes of the API's ``.../export?format=F``.
+
+    Formats: json, csv, c (turncal's); imucal, imutk-accel, imutk-gyro, ardupilot, px4.
+    """
     with exit_codes():
         with opened_store(db, existing=True) as (store, _):
             if version is None and store.unit(serial) and store.active_version(serial) is None:
@@ -124,6 +129,8 @@ def export(
                 )
             record = store.calibration(serial, version)
             document = export_document(record, store.unit_of_version(record), export_format)
+        for note in document.notes:  # what the format cannot express (in the file too)
+            err_console.print(f"note: {note}", highlight=False, soft_wrap=True)
         if out == Path("-"):
             sys.stdout.buffer.write(document.text.encode())  # byte for byte: CSV ends lines CRLF
             return

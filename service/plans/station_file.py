@@ -208,6 +208,28 @@ class ServiceConfig(_Strict):
     max_header_bytes: int = Field(default=16_384, ge=1024, le=1_048_576)
 
 
+WebhookEvent = Literal["run", "calibration"]
+WEBHOOK_EVENTS: tuple[WebhookEvent, ...] = ("run", "calibration")
+
+
+class WebhookConfig(_Strict):
+    """A receiver of the station's results, pushed (``service/station/webhooks.py``).
+
+    ``events``: "run" (a run ended: completed, failed or aborted) and/or
+    "calibration" (a version and its verdict). The signing secret is read from
+    the environment variable ``secret_env`` at start-up, never from this file.
+    ``timeout_s`` bounds one delivery; failed ones are retried after 1, 2, 4, ...
+    seconds, at most ``max_backoff_s`` apart.
+    """
+
+    name: str = Field(pattern=r"^[0-9A-Za-z_.-]{1,64}$")
+    url: str = Field(pattern=r"^https?://[^\s/?#]+[^\s]*$", max_length=2000)
+    secret_env: str = Field(pattern=r"^[A-Z_][A-Z0-9_]{0,127}$")
+    events: list[WebhookEvent] = Field(default_factory=lambda: list(WEBHOOK_EVENTS), min_length=1)
+    timeout_s: float = Field(default=10.0, gt=0.0, le=300.0)
+    max_backoff_s: float = Field(default=300.0, ge=1.0, le=86_400.0)
+
+
 class StationConfig(_Strict):
     name: str = "station-1"
     site: Site
@@ -218,6 +240,7 @@ class StationConfig(_Strict):
     folders: FoldersConfig = FoldersConfig()
     sim: SimConfig = SimConfig()
     service: ServiceConfig = ServiceConfig()
+    webhook: list[WebhookConfig] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _unique_slots(self) -> StationConfig:
@@ -225,6 +248,10 @@ class StationConfig(_Strict):
         duplicates = sorted({i for i in ids if ids.count(i) > 1})
         if duplicates:
             raise ValueError(f"slot ids must be unique, repeated: {duplicates}")
+        names = [hook.name for hook in self.webhook]
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise ValueError(f"webhook names must be unique, repeated: {repeated}")
         return self
 
     def with_solver_mode(self, mode: SolverMode | None) -> StationConfig:

@@ -50,6 +50,7 @@ from turncal.service.station.run_control import Progress, RunControl, RunHooks
 from turncal.service.station.run_view import LiveRun, RunView, run_view, stored_run_view
 from turncal.service.station.runner import RunContext, RunError, carry_out_run, queue_run
 from turncal.service.station.table_hold import AXES, TableHold, TableUnavailable
+from turncal.service.station.webhooks import WebhookMetrics, WebhookSender, webhook_secret
 from turncal.service.store import Store
 from turncal.service.store.lifecycle import ACTIVE_STATUSES, RunStatus, allowed
 from turncal.service.store.runs import ProfileRef, RunFilters, RunRecord, RunRequest
@@ -96,12 +97,18 @@ class RunEngine:
         self._imu_health: dict[int, dict[str, Any]] = {}
         self._steps_of_run: dict[int, int] = {}  # of the runs launched here
         self._steps_of_plan: dict[tuple[tuple[str, ...], tuple[ProfileRef, ...]], int | None] = {}
+        hook_metrics = WebhookMetrics(self.registry)
+        self.webhooks = [
+            WebhookSender(hook, webhook_secret(hook), store, station.name, hook_metrics)
+            for hook in station.webhook
+        ]
+        self._webhook_tasks: list[asyncio.Task[None]] = []
 
     # -- life of the service ---------------------------------------------------
 
     async def open(self) -> list[int]:
         """Mark runs found in progress interrupted, bring the table to a safe stop, start
-        watching it; the interrupted run ids."""
+        watching it and delivering the webhooks; the interrupted run ids."""
         interrupted = []
         for run in self.store.runs(station=self.station.name):
             if run.status in ACTIVE_STATUSES:
@@ -120,10 +127,12 @@ class RunEngine:
             except (ImuError, OSError, TimeoutError) as error:
                 self._note_link(slot, _text(error))
         self.table.start_monitor()
+        self._webhook_tasks = [hook.start() for hook in self.webhooks]
         return interrupted
 
     async def close(self) -> None:
-        """Stop a live run resumably (it ends interrupted), stop watching, close the links."""
+        """Stop a live run resumably (it ends interrupted), stop watching and delivering,
+        close the links."""
         live = self._live
         if live is not None and live.task is not None:
             live.control.interrupt.set()
@@ -131,6 +140,9 @@ class RunEngine:
                 async with asyncio.timeout(CLOSE_TIMEOUT_S):
                     await live.task
         await self.table.stop_monitor()
+        for task in self._webhook_tasks:  # a delivery cut short is sent again at the next start
+            task.cancel()
+        await asyncio.gather(*self._webhook_tasks, return_exceptions=True)
         timeout_s = self.station.turntable.timeout_s
         links: list[Imu | Turntable] = [*self.drivers.imus.values(), self.drivers.turntable]
         for link in links:

@@ -284,12 +284,26 @@ def _v5_lever_arm(conn: Connection) -> None:
     conn.exec_driver_sql(f"ALTER TABLE calibrations ADD COLUMN lever_arm_error {json}")
 
 
+def _v6_webhooks(conn: Connection) -> None:
+    """Each webhook's delivery cursor: the journal event id it has been delivered up to."""
+    md = MetaData()
+    Table(
+        "webhook_cursors",
+        md,
+        Column("name", String, primary_key=True),
+        Column("delivered_event_id", Integer, nullable=False),
+        Column("updated_at", String, nullable=False),
+    )
+    md.create_all(conn)
+
+
 MIGRATIONS: Final[tuple[Migration, ...]] = (
     _v1_initial,
     _v2_window_time_and_bias_drift,
     _v3_station_service,
     _v4_samples_mode,
     _v5_lever_arm,
+    _v6_webhooks,
 )
 SCHEMA_VERSION: Final = len(MIGRATIONS)
 

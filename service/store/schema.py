@@ -211,6 +211,15 @@ calibration_reviews = Table(
     sqlite_autoincrement=True,
 )
 
+webhook_cursors = Table(
+    "webhook_cursors",
+    metadata,
+    Column("name", String, primary_key=True),
+    Column("delivered_event_id", Integer, nullable=False),
+    Column("updated_at", String, nullable=False),
+)
+"""Per webhook of the station file: the journal event id up to which it has been delivered."""
+
 
 def utc_now() -> str:
     """The current time as a UTC ISO-8601 string with microseconds."""

@@ -23,6 +23,7 @@ from turncal.service.store.journal import JournalTables
 from turncal.service.store.keys import KeyTables
 from turncal.service.store.lots import LotTables
 from turncal.service.store.migrations import SchemaVersionError, schema_version, upgrade
+from turncal.service.store.outbox import OutboxTables
 from turncal.service.store.reviews import ReviewTables, approval
 from turncal.service.store.rows import (
     activate,
@@ -46,7 +47,9 @@ from turncal.service.store.schema import (
 )
 
 
-class Store(RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewTables):
+class Store(
+    RunTables, KeyTables, AuditTables, JournalTables, LotTables, ReviewTables, OutboxTables
+):
     """Access to one database; open it with ``Store.open``."""
 
     @classmethod

@@ -20,7 +20,12 @@ from turncal.service.api.models import (
 from turncal.service.api.problems import problem_responses
 from turncal.service.api.routes.units import Serial, known_unit
 from turncal.service.calibration import exports
-from turncal.service.calibration.export_formats import WRITERS, ExportFormat, export_document
+from turncal.service.calibration.export_formats import (
+    EXPORT_FORMATS,
+    WRITERS,
+    ExportFormat,
+    export_document,
+)
 from turncal.service.calibration.records import CalibrationRecord, ParameterEstimate
 from turncal.service.calibration.residuals import calibration_residuals
 from turncal.service.calibration.units import report_scale, report_value
@@ -157,16 +162,25 @@ def revoke_calibration(
     return calibration_view(engine.store, record)
 
 
+EXPORT_CONTENT = {
+    media_type: {"schema": {"type": "object" if media_type.endswith("json") else "string"}}
+    for _, media_type, _ in WRITERS.values()
+}
+NOTES_HEADER = "Turncal-Export-Notes"
+
+
 @router.get(
     "/units/{serial}/calibrations/{version}/export",
     response_class=Response,
     responses={
         200: {
-            "description": "The calibration as JSON, CSV or a C header for firmware.",
-            "content": {
-                WRITERS["json"][1]: {"schema": {"type": "object"}},
-                WRITERS["csv"][1]: {"schema": {"type": "string"}},
-                WRITERS["c"][1]: {"schema": {"type": "string"}},
+            "description": "The calibration in turncal's formats or a consuming tool's.",
+            "content": EXPORT_CONTENT,
+            "headers": {
+                NOTES_HEADER: {
+                    "description": "What the format cannot express, '; '-separated (if any).",
+                    "schema": {"type": "string"},
+                }
             },
         },
         **READ_RESPONSES,
@@ -178,10 +192,11 @@ def export_calibration(
     engine: EngineDep,
     _: StationKey,
     export_format: Annotated[
-        ExportFormat, Query(alias="format", description="json, csv or c.")
+        ExportFormat, Query(alias="format", description=", ".join(EXPORT_FORMATS) + ".")
     ] = "json",
 ) -> Response:
-    """Export a version: JSON (with units and format version), CSV, or a C header.
+    """Export a version: turncal's JSON (with units and format version), CSV or C header,
+    or the file of imucal, imu_tk (a triad each), ArduPilot or PX4.
 
     Immutable, as the version is: the lot is the one the version was calibrated in.
     """
@@ -190,4 +205,6 @@ def export_calibration(
     headers = {"Cache-Control": IMMUTABLE}
     if export_format != "json":
         headers["Content-Disposition"] = f'attachment; filename="{document.filename}"'
+    if document.notes:
+        headers[NOTES_HEADER] = "; ".join(document.notes)
     return Response(document.text, media_type=document.media_type, headers=headers)

@@ -205,8 +205,19 @@ async def next_event(pending: asyncio.Queue[Event]) -> Event | None:
         return None
 
 
-async def run_stream(engine: RunEngine, run_id: int) -> AsyncIterator[ServerSentEvent]:
+def journaled_event(row: dict[str, Any]) -> Event:
+    """A row of the run journal as the event it was published as."""
+    return Event(int(row["id"]), int(row["run_id"]), str(row["kind"]), str(row["at"]), row["data"])
+
+
+async def run_stream(
+    engine: RunEngine, run_id: int, last_event_id: int | None = None
+) -> AsyncIterator[ServerSentEvent]:
     """The run's state, its events, and its state again once it is over.
+
+    A client that lost its stream reconnects with the id of the last event it
+    got (``Last-Event-ID``): the journaled events after it are sent again first,
+    then the live ones, none twice.
 
     The run is read again only on its state events (not on every window or
     progress event: the drivers share this event loop) and when the stream
@@ -226,11 +237,20 @@ async def run_stream(engine: RunEngine, run_id: int) -> AsyncIterator[ServerSent
         forwarder = asyncio.create_task(forward())
         try:
             terminal = view.status in TERMINAL_STATUSES
+            replayed = last_event_id or 0
+            if last_event_id is not None:
+                for row in engine.store.events(run_id, last_event_id):
+                    replayed = int(row["id"])
+                    yield event_message(journaled_event(row))
+                    if row["kind"] == "state":
+                        terminal = row["data"]["status"] in TERMINAL_STATUSES
             while not (terminal and released(engine, run_id)):
                 event = await next_event(pending)
                 if event is None:
                     terminal = engine.describe_run(run_id).status in TERMINAL_STATUSES
                     continue
+                if event.id is not None and event.id <= replayed:
+                    continue  # sent from the journal already
                 yield event_message(event)
                 if event.kind == "state":
                     terminal = event.data["status"] in TERMINAL_STATUSES
@@ -257,10 +277,20 @@ async def stream_slot(request: Request, principal: StationKey) -> AsyncIterator[
     dependencies=[Depends(stream_slot)],
 )
 async def run_events(
-    engine: EngineDep, run_id: Annotated[int, Depends(known_run)]
+    engine: EngineDep,
+    run_id: Annotated[int, Depends(known_run)],
+    last_event_id: Annotated[
+        int | None,
+        Header(
+            alias="Last-Event-ID",
+            ge=0,
+            le=ROW_ID_MAX,
+            description="Resume: the journaled events after this id come first.",
+        ),
+    ] = None,
 ) -> AsyncIterator[ServerSentEvent]:
     """Server-Sent Events of one run: ``state`` first, then its events; ends when it ends."""
-    async for message in run_stream(engine, run_id):
+    async for message in run_stream(engine, run_id, last_event_id):
         yield message
 
 

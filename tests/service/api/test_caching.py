@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from tests.support.service import SPEED, LiveService, running_service
 from tests.support.store import PROFILES, calibration, window
 from turncal.service.api.caching import IMMUTABLE, REVALIDATE, none_match, strong_etag
+from turncal.service.calibration.export_formats import EXPORT_FORMATS
 from turncal.service.calibration.records import ParameterEstimate
 from turncal.service.cli import app
 from turncal.service.plans.parts import PARAMETER_NAMES
@@ -133,7 +134,7 @@ def test_if_none_match_is_compared_as_rfc_9110_asks(header: str, matches: bool) 
     assert none_match(header, '"abc"') is matches
 
 
-@pytest.mark.parametrize("export_format", ["json", "csv", "c"])
+@pytest.mark.parametrize("export_format", EXPORT_FORMATS)
 def test_the_cli_exports_the_bytes_the_api_serves(
     calibrated: LiveService, export_format: str
 ) -> None:
@@ -145,3 +146,7 @@ def test_the_cli_exports_the_bytes_the_api_serves(
     )
     assert exported.exit_code == 0, exported.output
     assert exported.stdout_bytes == served.content
+    notes = [line.removeprefix("note: ") for line in exported.stderr.splitlines()]
+    assert served.headers.get("turncal-export-notes", "") == "; ".join(
+        line for line in notes if line
+    )

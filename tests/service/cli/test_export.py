@@ -108,3 +108,30 @@ def test_an_unknown_format_is_a_usage_error(db: Path) -> None:
     result = runner.invoke(app, ["export", "E0001", "--format", "xml", "--db", str(db)])
     assert result.exit_code == 2
     assert "xml" in result.output
+
+
+@pytest.mark.parametrize(
+    ("export_format", "filename"),
+    [
+        ("imucal", "E0001-v1.imucal.json"),
+        ("imutk-accel", "E0001-v1.acc.calib"),
+        ("imutk-gyro", "E0001-v1.gyro.calib"),
+        ("ardupilot", "E0001-v1.parm"),
+        ("px4", "E0001-v1.params"),
+    ],
+)
+def test_a_tools_format_says_on_stderr_what_it_cannot_express(
+    db: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, export_format: str, filename: str
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, ["export", "E0001", "--format", export_format, "--db", str(db)])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / filename).is_file()
+    notes = [line for line in result.stderr.splitlines() if line.startswith("note: ")]
+    if export_format in ("ardupilot", "px4"):
+        assert any("misalignment not expressible" in line for line in notes), result.stderr
+        assert any("no gyro scale parameter" in line for line in notes), result.stderr
+    elif export_format == "imucal":
+        assert any("K_ga" in line for line in notes), result.stderr
+    else:
+        assert notes == []

@@ -66,11 +66,15 @@ def test_the_line_program_calibrates_a_tray_and_fetches_each_export(
     assert "run 1: completed" in finished.stdout
 
 
-def test_a_tray_the_service_refuses_exits_2_with_the_reason(served: tuple[str, str]) -> None:
+def test_a_tray_the_service_refuses_exits_2_with_the_reason(
+    served: tuple[str, str], tmp_path: Path
+) -> None:
     url, key = served
     finished = subprocess.run(
         [
             *EXAMPLE_RUN,
+            "--out",
+            str(tmp_path / "exports"),
             "--lot",
             "L",
             "--part",
@@ -86,4 +90,4 @@ def test_a_tray_the_service_refuses_exits_2_with_the_reason(served: tuple[str, s
     )
     assert finished.returncode == 2, finished.stdout + finished.stderr
     assert "refused:" in finished.stderr and "no-such-plan" in finished.stderr
-    assert finished.stdout == ""
+    assert finished.stdout == "" and not (tmp_path / "exports").exists()

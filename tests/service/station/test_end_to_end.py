@@ -19,6 +19,10 @@ from turncal.service.store.runs import SlotRequest
 pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
 
 QUICK = ("accel-24", "gyro-quick")
+# At 200x a loaded host's scheduling hiccups become 200 times longer in simulated time:
+# under two busy loops one unit's gyro.b.z came out at 5.1 sigma (windows mode, REML only).
+# A station runs at 1x; at 100x the same load left every error within 3.4 sigma.
+MEMS_SPEED = 100.0
 
 
 def test_two_slots_recover_truth_within_4_sigma(store: Store) -> None:
@@ -102,7 +106,7 @@ def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store, part: s
     errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
     results: dict[str, list[RunResult]] = {"windows": [], "samples": []}
     for run in range(10):
-        station = sim_station(2, seed=run + 31)
+        station = sim_station(2, speed=MEMS_SPEED, seed=run + 31)
         station = station.model_copy(
             update={"sim": station.sim.model_copy(update={"noise": "mems"})}
         )

@@ -4,6 +4,10 @@ Configuration is ASCII, one command at a time, each awaited with a timeout:
 ``$VNRRG,01/03/04`` read model, serial and firmware; ``$VNWRG,75,1,<divisor>,05,0001,0610``
 starts binary output on port 1 at 800 Hz / divisor, mode 0 stops it. The device reports no
 packet counter here, so the counter is TimeStartup x rate, rounded.
+
+User compensation: register 25 (accelerometer) and 84 (gyro) hold C00..C22, B0..B2, and
+the outputs configured here are ``C (raw - B)``; ``$VNWNV`` saves the registers to
+non-volatile memory.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import time
 import numpy as np
 
 from turncal.drivers.imu.base import ImuError, ImuInfo, ImuTimeout, SampleBlock
+from turncal.drivers.imu.compensation import Compensation, Triad
 from turncal.drivers.imu.vnbinary import (
     COMMON_MASK,
     GROUPS,
@@ -27,6 +32,10 @@ IMU_RATE_HZ = 800
 """The IMU's internal sample rate that the output divisor divides, Hz."""
 
 _OUTPUTS = f"{GROUPS:02X},{COMMON_MASK:04X},{IMU_MASK:04X}"
+COMPENSATION_REGISTERS: dict[Triad, int] = {"accel": 25, "gyro": 84}
+"""The compensation register of each triad."""
+ECHO_TOLERANCE = 1e-6
+"""How far (relative) an echoed compensation value may be from the one written."""
 
 
 class VectorNavImu:
@@ -97,6 +106,25 @@ class VectorNavImu:
         """Close the link (streaming is left as it is)."""
         await self._link.close()
 
+    async def read_compensation(self, triad: Triad) -> Compensation:
+        """The triad's compensation register (25 or 84) as the unit holds it now."""
+        register = COMPENSATION_REGISTERS[triad]
+        reply, _ = await self._command(f"VNRRG,{register:02d}", "VNRRG", register)
+        return _compensation(reply, f"register {register}")
+
+    async def write_compensation(self, triad: Triad, compensation: Compensation) -> None:
+        """Write the triad's compensation register; the echo must carry the values written."""
+        register = COMPENSATION_REGISTERS[triad]
+        values = ",".join(f"{value:.9g}" for value in compensation.values)
+        reply, _ = await self._command(f"VNWRG,{register:02d},{values}", "VNWRG", register)
+        echoed = _compensation(reply, f"the echo of register {register}")
+        if echoed.largest_difference(compensation) > ECHO_TOLERANCE:
+            raise ImuError(f"VectorNav: register {register} was echoed as {','.join(reply[2:])}")
+
+    async def save_compensation(self) -> None:
+        """``$VNWNV``: every register, compensation included, saved to non-volatile memory."""
+        await self._command("VNWNV", "VNWNV", None)
+
     async def _read_register(self, register: int) -> str:
         reply, _ = await self._command(f"VNRRG,{register:02d}", "VNRRG", register)
         return ",".join(reply[2:])
@@ -109,8 +137,12 @@ class VectorNavImu:
             raise ImuError(f"VectorNav: $VNWRG,75,{args} was echoed as {','.join(reply)}")
         return after
 
-    async def _command(self, body: str, verb: str, register: int) -> tuple[list[str], Parsed]:
-        """Send ``$body``; its reply's fields (verb, register, values...) and later samples."""
+    async def _command(
+        self, body: str, verb: str, register: int | None
+    ) -> tuple[list[str], Parsed]:
+        """Send ``$body``; its reply's fields (verb, register, values...) and later samples.
+
+        ``register`` None: the reply is the bare verb (``$VNWNV``)."""
         self._absorb(self._pending())  # replies that arrive before the command are stale
         try:
             await self._link.write(ascii_command(body))
@@ -124,7 +156,9 @@ class VectorNavImu:
                 fields = line.text.split(",")
                 if fields[0] == "VNERR":
                     raise ImuError(f"VectorNav rejected ${body}: error {','.join(fields[1:])}")
-                if fields[0] == verb and len(fields) > 1 and _is_register(fields[1], register):
+                if fields[0] != verb:
+                    continue
+                if register is None or (len(fields) > 1 and _is_register(fields[1], register)):
                     return fields, parsed.samples_from(line.position)
 
     async def _next_chunk(self, deadline: float, what: str) -> Chunk:
@@ -170,6 +204,16 @@ class VectorNavImu:
         )
         self._rejected = self._skipped = 0
         return block
+
+
+def _compensation(reply: list[str], what: str) -> Compensation:
+    """The 12 values after verb and register in a reply, as a compensation."""
+    try:
+        return Compensation.of_values([float(field) for field in reply[2:]])
+    except ValueError:
+        raise ImuError(
+            f"VectorNav: {what} is {','.join(reply[2:])!r}, not 12 finite numbers"
+        ) from None
 
 
 def _is_register(field: str, register: int) -> bool:

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from turncal.drivers.imu.base import SampleBlock
 from turncal.drivers.sim.acl_server import AclConnection, AclController
 from turncal.drivers.sim.bench import SimBench, SimImuLink
+from turncal.drivers.sim.compensation_memory import CompensationMemory
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.streaming import stream_blocks
 from turncal.drivers.sim.vectornav_server import VectorNavSession
@@ -328,12 +329,15 @@ class _ImuSlot:
         frames[chosen, self._rng.integers(span.start, span.stop, chosen.size)] ^= 0xFF
 
 
-def _sessions(fmt: str, serial: str, rate_hz: float) -> Callable[[], ImuSession]:
+def _sessions(
+    fmt: str, serial: str, rate_hz: float, memory: CompensationMemory
+) -> Callable[[], ImuSession]:
+    """A maker of sessions of one unit; its connections share its ``memory``."""
     if fmt == "xsens":
         device = device_id(serial)
         return lambda: XsensSession(device, rate_hz)
     if fmt == "vectornav":
-        return lambda: VectorNavSession(serial)
+        return lambda: VectorNavSession(serial, memory)
     raise ValueError(f"unknown IMU format {fmt!r} (xsens or vectornav)")
 
 
@@ -365,6 +369,8 @@ class SimServers:
         self._watch: asyncio.Task[None] | None = None
         self._interlock_fault = False
         self._sessions: dict[int, _ImuSlot] = {}
+        self.compensation: dict[int, CompensationMemory] = {}
+        """Each served slot's unit's compensation registers (VectorNav units apply them)."""
 
     async def start(
         self, host: str = "127.0.0.1", ptys: bool = False, ports: Mapping[str, int] | None = None
@@ -382,8 +388,9 @@ class SimServers:
             link = self.bench.imu(slot)
             await link.connect()
             serial = (await link.identify()).serial
+            memory = self.compensation.setdefault(slot, CompensationMemory())
             sessions[slot] = _ImuSlot(
-                link, _sessions(fmt, serial, self.bench.rate_hz(slot)), self.faults, slot
+                link, _sessions(fmt, serial, self.bench.rate_hz(slot), memory), self.faults, slot
             )
         await self._acl.open()
         table = _Endpoint(self._serve_acl, lambda: self.faults.drop_table_link, False)
@@ -404,8 +411,9 @@ class SimServers:
     def swap_unit(self, slot: int, serial: str) -> None:
         """Put another unit, ``serial``, in ``slot``, as an operator swapping units would:
         connections opened from now on identify as it (its samples are the slot's)."""
+        memory = self.compensation[slot] = CompensationMemory()
         self._sessions[slot].replace_unit(
-            _sessions(self._formats[slot], serial, self.bench.rate_hz(slot))
+            _sessions(self._formats[slot], serial, self.bench.rate_hz(slot), memory)
         )
 
     async def stop(self) -> None:

@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from turncal.service.cli import calibrate, records, services
+from turncal.service.cli import calibrate, records, services, write
 from turncal.service.cli.common import EXIT_CODES
 
 app = typer.Typer(
@@ -51,6 +51,7 @@ app.command()(calibrate.solve)
 app.command()(records.units)
 app.command()(records.show)
 app.command()(records.export)
+app.command()(write.write)
 app.command()(records.report)
 app.add_typer(records.keys_app, name="keys")
 

@@ -28,6 +28,7 @@ from turncal.service.plans.profiles import ProfileError
 from turncal.service.plans.station_file import StationConfigError
 from turncal.service.station.connections import DriverConfigError
 from turncal.service.station.runner import RunError
+from turncal.service.station.unit_compensation import CompensationRefused
 from turncal.service.store import Store, StoreError
 
 PASSED = 0
@@ -65,6 +66,7 @@ ERROR_CODES: tuple[tuple[tuple[type[Exception], ...], int], ...] = (
             DriverConfigError,
             CanUrlError,
             StoreError,
+            CompensationRefused,
         ),
         USAGE,
     ),

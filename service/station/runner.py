@@ -15,11 +15,13 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.calibrate import calibration_record
 from turncal.service.calibration.records import CalibrationRecord, SolverMode, WindowRecord
+from turncal.service.calibration.verification import Verification
 from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.parts import PartLimits
 from turncal.service.plans.station_file import (
@@ -39,6 +41,16 @@ from turncal.service.station.run_control import (
     Timeouts,
 )
 from turncal.service.station.sequencer import Sequencer
+from turncal.service.station.unit_compensation import (
+    COMPENSATION_EVENT,
+    AuditWrite,
+    Found,
+    found_in_journal,
+    found_json,
+    neutralise,
+    restore,
+)
+from turncal.service.station.verify import verify_slots
 from turncal.service.store import Store
 from turncal.service.store.runs import ProfileRef, RunRecord, RunRequest, RunSlot, SlotRequest
 
@@ -72,6 +84,7 @@ class RunResult:
 
     run_id: int
     calibrations: dict[int, CalibrationRecord] = field(default_factory=dict)
+    verifications: dict[int, Verification] = field(default_factory=dict)
     failed_slots: dict[int, str] = field(default_factory=dict)
     lots: dict[int, str] = field(default_factory=dict)
     wall_s: float = 0.0
@@ -113,6 +126,7 @@ async def execute_run(
     plan: CheckedPlan,
     hooks: RunHooks | None = None,
     control: RunControl | None = None,
+    request: RunRequest | None = None,
 ) -> RunResult:
     """Queue a run, connect, carry it out, close the links: the command line's whole run.
 
@@ -120,7 +134,7 @@ async def execute_run(
     brought to a safe stop and the run is marked aborted, its windows kept.
     """
     refuse_if_busy(context)
-    run_id = queue_run(context, requests, plan)
+    run_id = queue_run(context, requests, plan, request=request)
     return await run_on_links(context, run_id, plan, hooks, control)
 
 
@@ -191,12 +205,14 @@ async def carry_out_run(
         if slot.status != "failed"
     ]
     result = RunResult(run_id=run_id, lots={r.slot: r.lot for r in requests})
+    verify = run.request is not None and run.request.verify
     sequencer: Sequencer | None = None
     raw = None
     if station.store.keep_raw and context.raw_dir is not None:
         raw = RawWriter(context.raw_dir / f"run-{run_id}.raw")  # a resumed run appends
+    neutral: dict[int, Found] = {}
     try:
-        setups = await _ready_slots(context, requests, recorder, hooks)
+        setups = await _ready_slots(context, run, requests, recorder, hooks, neutral, verify)
         if not setups:
             raise RunError("no slot is ready: " + "; ".join(_slot_reasons(store.run(run_id))))
         sequencer = Sequencer(
@@ -238,13 +254,17 @@ async def carry_out_run(
     finally:
         if raw is not None:  # whatever happened, what arrived is kept and recorded
             store.set_run_raw(run_id, str(raw.path), raw.close())
-    result.calibrations = await _solve_slots(
-        context, run_id, [s.slot for s in sequencer.slots], recorder
-    )
+        await _restore_units(context, run, neutral, recorder)
+    slots = [s.slot for s in sequencer.slots]
+    if verify:
+        result.verifications = await verify_slots(store, run_id, slots, recorder)
+    else:
+        result.calibrations = await _solve_slots(context, run_id, slots, recorder)
     run = store.run(run_id)
     result.failed_slots = {s.slot: s.reason or "failed" for s in run.slots if s.status == "failed"}
-    if not result.calibrations:
-        reason = "no unit calibrated: " + "; ".join(_slot_reasons(run))
+    if not result.calibrations and not result.verifications:
+        what = "verified" if verify else "calibrated"
+        reason = f"no unit {what}: " + "; ".join(_slot_reasons(run))
         recorder.state("failed", reason)
         raise RunError(f"run {run_id} failed: {reason}")
     recorder.state("completed")
@@ -276,13 +296,21 @@ async def _identify(imu: Imu, serial: str, timeout_s: float) -> str | None:
 
 async def _ready_slots(
     context: RunContext,
+    run: RunRecord,
     requests: Sequence[SlotRequest],
     recorder: RunRecorder,
     hooks: RunHooks,
+    neutral: dict[int, Found],
+    verify: bool,
 ) -> list[SlotSetup]:
-    """The slots whose IMU answers with the requested serial; the others fail with the reason."""
+    """The slots whose IMU answers with the requested serial; the others fail with the reason.
+
+    Unless the run verifies, a unit's own compensation is set to identity first, what it
+    held journaled (the first time) and kept in ``neutral`` to be put back.
+    """
     setups = []
     station = context.station
+    events = [] if verify else context.store.events(run.id)
     for request in requests:
         imu = context.drivers.imus.get(request.slot)
         problem = (
@@ -290,6 +318,8 @@ async def _ready_slots(
             if imu is None
             else await _identify(imu, request.serial, station.turntable.timeout_s * 5)
         )
+        if imu is not None and problem is None and not verify:
+            problem = await _neutralise(context, run, request, imu, events, recorder, neutral)
         if hooks.link is not None:
             hooks.link(request.slot, problem)
         if imu is None or problem is not None:
@@ -305,6 +335,54 @@ async def _ready_slots(
             SlotSetup(request.slot, request.serial, imu, config.rate_hz, kinematics, grace_s)
         )
     return setups
+
+
+async def _neutralise(
+    context: RunContext,
+    run: RunRecord,
+    request: SlotRequest,
+    imu: Imu,
+    events: list[dict[str, Any]],
+    recorder: RunRecorder,
+    neutral: dict[int, Found],
+) -> str | None:
+    """Identity into the unit's compensation; None, or why the slot cannot be calibrated."""
+    before = found_in_journal(events, request.slot)
+    audit = _audit(context, run, request.slot, request.serial)
+    try:
+        async with asyncio.timeout(context.station.turntable.timeout_s * 5):
+            done = await neutralise(imu, before, audit)
+    except (ImuError, OSError, TimeoutError) as error:
+        return f"its compensation could not be set to identity: {error or type(error).__name__}"
+    if done is not None:
+        found, _ = done
+        if before is None:
+            recorder.event(COMPENSATION_EVENT, found_json(request.slot, request.serial, found))
+        neutral[request.slot] = found
+    return None
+
+
+async def _restore_units(
+    context: RunContext, run: RunRecord, neutral: dict[int, Found], recorder: RunRecorder
+) -> None:
+    """Put back what each unit held before the run; a unit that cannot be reached keeps
+    identity until its next power cycle (identity was never saved), and the journal says so."""
+    for slot, found in neutral.items():
+        imu = context.drivers.imus[slot]
+        serial = next(s.serial for s in run.slots if s.slot == slot)
+        try:
+            async with asyncio.timeout(context.station.turntable.timeout_s * 5):
+                await restore(imu, found, _audit(context, run, slot, serial))
+        except (ImuError, OSError, TimeoutError) as error:
+            recorder.event(
+                "compensation-not-restored",
+                {"slot": slot, "serial": serial, "error": str(error) or type(error).__name__},
+            )
+
+
+def _audit(context: RunContext, run: RunRecord, slot: int, serial: str) -> AuditWrite:
+    actor = run.created_by or context.station.name
+    return AuditWrite(context.store, actor, serial, {"slot": slot, "run_id": run.id})
 
 
 def journaled_links(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:

@@ -49,13 +49,15 @@ def _solver_mode(value: object) -> SolverMode:
 @dataclass(frozen=True)
 class RunRequest:
     """What a run was asked for: units in slots, the profiles by name, lot and part number,
-    and the solver mode when it is not the station file's."""
+    the solver mode when it is not the station file's, and whether it verifies the units'
+    written calibrations (``station.verify``) instead of calibrating them."""
 
     slots: tuple[SlotRequest, ...]
     profiles: tuple[str, ...]
     lot: str
     part: str
     mode: SolverMode | None = None
+    verify: bool = False
 
     def as_json(self) -> dict[str, Any]:
         """The request as stored (and hashed for Idempotency-Key checks)."""
@@ -67,6 +69,8 @@ class RunRequest:
         }
         if self.mode is not None:
             stored["mode"] = self.mode
+        if self.verify:
+            stored["verify"] = True
         return stored
 
     @classmethod
@@ -77,7 +81,8 @@ class RunRequest:
         )
         mode = data.get("mode")
         profiles = tuple(str(name) for name in data["profiles"])
-        return cls(slots, profiles, lot, part, None if mode is None else _solver_mode(mode))
+        verify = bool(data.get("verify", False))
+        return cls(slots, profiles, lot, part, None if mode is None else _solver_mode(mode), verify)
 
 
 @dataclass(frozen=True)

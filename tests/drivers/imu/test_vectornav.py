@@ -10,6 +10,7 @@ import pytest
 
 from tests.support.transcript import Peer, Script, Stream
 from turncal.drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
+from turncal.drivers.imu.compensation import Compensation
 from turncal.drivers.imu.vectornav import VectorNavImu
 from turncal.drivers.imu.vnbinary import encode_packets
 
@@ -169,5 +170,45 @@ def test_unreachable_device_is_an_imu_error() -> None:
     async def scenario() -> None:
         with pytest.raises(ImuError, match=r"cannot open socket://127\.0\.0\.1:1"):
             await VectorNavImu("socket://127.0.0.1:1").connect()
+
+    run(scenario)
+
+
+def test_compensation_registers_are_read_written_and_saved() -> None:
+    """Register 25 read as 12 values in the device's own %+.6E form; register 84 written
+    with the values in register order and echoed; $VNWNV answered by its echo."""
+    identity = ",".join(f"{v:+.6E}" for v in (1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0))
+    written = (1.0002, 0.001, 0.0, -0.001, 0.9998, 0.0, 0.0, 0.0, 1.0, 0.01, -0.02, 0.005)
+    body = "VNWRG,84," + ",".join(f"{v:.9g}" for v in written)
+    echo = "VNWRG,84," + ",".join(f"{v:+.6E}" for v in written)
+    script: Script = [
+        (reply("VNRRG,25"), reply(f"VNRRG,25,{identity}")),
+        (reply(body), reply(echo)),
+        (reply("VNWNV"), reply("VNWNV")),
+    ]
+
+    async def scenario() -> None:
+        async with connected(script) as imu:
+            assert (await imu.read_compensation("accel")).is_identity()
+            await imu.write_compensation("gyro", Compensation.of_values(written))
+            await imu.save_compensation()
+
+    run(scenario)
+
+
+def test_a_compensation_echo_that_differs_is_an_error() -> None:
+    written = (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0, 0.5, 0, 0)
+    body = "VNWRG,25," + ",".join(f"{v:.9g}" for v in written)
+    echo = "VNWRG,25," + ",".join(f"{v:+.6E}" for v in (1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0))
+    truncated = "VNRRG,84,1,0,0"
+
+    async def scenario() -> None:
+        async with connected(
+            [(reply(body), reply(echo)), (reply("VNRRG,84"), reply(truncated))]
+        ) as imu:
+            with pytest.raises(ImuError, match="register 25 was echoed as"):
+                await imu.write_compensation("accel", Compensation.of_values(written))
+            with pytest.raises(ImuError, match="register 84 is '1,0,0', not 12 finite numbers"):
+                await imu.read_compensation("gyro")
 
     run(scenario)

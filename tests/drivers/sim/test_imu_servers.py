@@ -246,9 +246,10 @@ def test_vectornav_registers_and_errors() -> None:
             writer.write(vn(f"VNRRG,{register}"))
             assert vn_body(await read_vn(reader)) == f"VNRRG,{register},{value}"
         writer.write(b"$VNRRG,03*00\r\n")
-        assert vn_body(await read_vn(reader)) == "VNERR,05"
-        writer.write(vn("VNFOO,1") + vn("VNRRG,99"))
-        assert [vn_body(await read_vn(reader)) for _ in range(2)] == ["VNERR,01"] * 2
+        assert vn_body(await read_vn(reader)) == "VNERR,03"
+        writer.write(vn("VNFOO,1") + vn("VNRRG,99") + vn("VNWRG,25,1,2"))
+        replies = [vn_body(await read_vn(reader)) for _ in range(3)]
+        assert replies == ["VNERR,04", "VNERR,08", "VNERR,07"]
         writer.close()
 
     run(body)

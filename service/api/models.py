@@ -50,6 +50,21 @@ class StartRun(Body):
         description="Solver mode: windows (window means, the paper's method) or samples "
         "(every sample of the rate windows as well); default the station file's.",
     )
+    verify: bool = Field(
+        default=False,
+        description="Verify the calibrations written into the units (K = I and b = 0 against "
+        "their active, approved versions; no version is stored) instead of calibrating them; "
+        "with the 'verify' profile.",
+    )
+
+
+class CompensationWrite(Body):
+    """Write an approved version into the unit in ``slot``."""
+
+    slot: int = Field(ge=1, le=ROW_ID_MAX, description="Fixture slot the unit is in.")
+    version: int | None = Field(
+        default=None, ge=1, le=ROW_ID_MAX, description="Approved version (default: active)."
+    )
 
 
 class Approval(Body):

@@ -23,6 +23,7 @@ from turncal.service.station.engine import (
     StartRefused,
     TableBusy,
     UnknownRun,
+    WriteRefused,
 )
 from turncal.service.store import StoreError
 from turncal.service.store.lifecycle import TransitionRefused
@@ -122,6 +123,8 @@ def engine_problem(error: EngineError) -> ApiProblem:
         )
     if isinstance(error, StartRefused):
         return ApiProblem(422, "start-refused", detail, field=error.field, value=error.value)
+    if isinstance(error, WriteRefused):
+        return ApiProblem(409, "write-refused", detail)
     if isinstance(error, IdempotencyConflict):
         return ApiProblem(
             422,

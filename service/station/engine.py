@@ -41,6 +41,7 @@ from turncal.service.station.requests import (
     StartRefused,
     TableBusy,
     UnknownRun,
+    WriteRefused,
     check_part,
     check_slots,
     load_profiles,
@@ -50,7 +51,9 @@ from turncal.service.station.run_control import Progress, RunControl, RunHooks
 from turncal.service.station.run_view import LiveRun, RunView, run_view, stored_run_view
 from turncal.service.station.runner import RunContext, RunError, carry_out_run, queue_run
 from turncal.service.station.table_hold import AXES, TableHold, TableUnavailable
+from turncal.service.station.unit_compensation import CompensationRefused
 from turncal.service.station.webhooks import WebhookMetrics, WebhookSender, webhook_secret
+from turncal.service.station.write_unit import write_approved
 from turncal.service.store import Store
 from turncal.service.store.lifecycle import ACTIVE_STATUSES, RunStatus, allowed
 from turncal.service.store.runs import ProfileRef, RunFilters, RunRecord, RunRequest
@@ -65,6 +68,7 @@ __all__ = [
     "StartRefused",
     "TableBusy",
     "UnknownRun",
+    "WriteRefused",
 ]
 
 CLOSE_TIMEOUT_S = 60.0
@@ -179,7 +183,12 @@ class RunEngine:
             limits = check_part(request.part, self.search)
             check_slots(self.station, request.slots)
             try:
-                plan = accept_plan(profiles, self.station.with_solver_mode(request.mode), limits)
+                # a verification judges K = I, b = 0, not the part's limits
+                plan = accept_plan(
+                    profiles,
+                    self.station.with_solver_mode(request.mode),
+                    None if request.verify else limits,
+                )
             except PlanRefused as error:
                 raise StartRefused("profiles", list(request.profiles), str(error)) from None
             run_id = queue_run(
@@ -283,6 +292,35 @@ class RunEngine:
             except TableUnavailable as error:
                 raise EngineError(str(error)) from None
         return self.table.state()
+
+    async def write_unit(
+        self, serial: str, slot: int, version: int | None, actor: str
+    ) -> dict[str, Any]:
+        """Write ``serial``'s approved version into the unit in ``slot`` (refused while a run
+        holds the table: its units' registers are the run's); the write's report."""
+        async with self._start_lock:
+            await self._refuse_if_busy()
+            imu = self.drivers.imus.get(slot)
+            if imu is None:
+                raise StartRefused("slot", slot, "the station has no IMU link in this slot")
+            config = self.station.slot_by_id(slot)
+            try:
+                report = await write_approved(
+                    imu,
+                    config.format,
+                    self.store,
+                    slot,
+                    serial,
+                    version,
+                    actor,
+                    self.station.turntable.timeout_s,
+                )
+            except CompensationRefused as error:
+                raise WriteRefused(str(error)) from None
+            except (ImuError, OSError) as error:
+                self._note_link(slot, _text(error))
+                raise EngineError(f"unit {serial} in slot {slot}: {error}") from None
+        return report.as_json()
 
     async def jog(self, axis: str, delta_deg: float, actor: str) -> dict[str, Any]:
         """Move one axis by ``delta_deg`` (deg) between runs, within its position limits."""

@@ -49,6 +49,11 @@ class StartRefused(EngineError):
         self.value = value
 
 
+class WriteRefused(EngineError):
+    """A calibration that may not be written into this unit (not approved, another unit in
+    the slot, a unit that takes no user calibration)."""
+
+
 class IdempotencyConflict(EngineError):
     def __init__(self, key: str, run_id: int) -> None:
         super().__init__(f"Idempotency-Key {key!r} started run {run_id} with a different request")

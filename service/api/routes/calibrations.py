@@ -4,17 +4,18 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, Path, Query
+from fastapi import APIRouter, Body, Depends, Path, Query, Request
 from fastapi.responses import Response
 
 from turncal.service.api import API_PREFIX, EngineDep
-from turncal.service.api.auth import StationKey, TechnicianKey
+from turncal.service.api.auth import StationKey, TechnicianKey, note_audit
 from turncal.service.api.caching import IMMUTABLE, immutable, revalidate
 from turncal.service.api.models import (
     ROW_ID_MAX,
     Approval,
     CalibrationResiduals,
     CalibrationView,
+    CompensationWrite,
     Revocation,
 )
 from turncal.service.api.problems import problem_responses
@@ -160,6 +161,25 @@ def revoke_calibration(
     """Revoke a version; the unit's active pointer moves off it."""
     record = engine.store.review_calibration(serial, version, "revoke", principal.name, body.reason)
     return calibration_view(engine.store, record)
+
+
+@router.post(
+    "/units/{serial}/compensation",
+    responses=problem_responses(401, 403, 404, 409, 422, 503),
+)
+async def write_compensation(
+    serial: Serial,
+    body: CompensationWrite,
+    request: Request,
+    engine: EngineDep,
+    principal: StationKey,
+) -> dict[str, Any]:
+    """Write an approved version into the unit (K^-1 and b into its compensation registers),
+    save it and read it back; 409 when the version is not approved, another unit is in the
+    slot, or the unit takes no user calibration. Verify it with a run with ``verify``."""
+    report = await engine.write_unit(serial, body.slot, body.version, principal.name)
+    note_audit(request, version=report["version"], slot=body.slot)
+    return report
 
 
 EXPORT_CONTENT = {

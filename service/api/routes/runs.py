@@ -83,6 +83,7 @@ async def start_run(
         lot=body.lot,
         part=body.part,
         mode=body.mode,
+        verify=body.verify,
     )
     view, created = await engine.start_run(start, principal.name, idempotency_key)
     note_audit(request, run_id=view.id)

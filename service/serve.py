@@ -33,6 +33,7 @@ from turncal.service.store.runs import SlotRequest
 SIM_SERIALS = {1: "0000A001", 2: "0000A002"}  # fixed, so that the README's example can name them
 DEFAULT_SIM_SPEED = 100.0
 LogLevel = Literal["critical", "error", "warning", "info", "debug"]
+LogFormat = Literal["text", "json"]
 ACCESS_FORMAT = '%(asctime)s %(client_addr)s "%(request_line)s" %(status_code)s'
 
 
@@ -66,20 +67,25 @@ def build_engine(
     return RunEngine(station, store, drivers, raw_dir=raw_dir)
 
 
-def logging_config(level: LogLevel, access_log: bool) -> dict[str, Any]:
+def logging_config(
+    level: LogLevel, access_log: bool, log_format: LogFormat = "text"
+) -> dict[str, Any]:
     """Logging of the service, all on standard error (standard output has the ready line).
 
     turncal's and uvicorn's messages at ``level``; with ``access_log``, one line
-    per request whatever the level: time, client, request line, status.
+    per request whatever the level: time, client, request line, status. ``json``:
+    every line a JSON object (``log_lines.JsonLines``).
     """
     stream = {"class": "logging.StreamHandler", "stream": "ext://sys.stderr"}
+    json_lines = {"()": "turncal.service.log_lines.JsonLines"}
+    text = {
+        "default": {"format": "%(asctime)s %(levelname)s %(name)s: %(message)s"},
+        "access": {"()": "uvicorn.logging.AccessFormatter", "fmt": ACCESS_FORMAT},
+    }
     return {
         "version": 1,
         "disable_existing_loggers": False,
-        "formatters": {
-            "default": {"format": "%(asctime)s %(levelname)s %(name)s: %(message)s"},
-            "access": {"()": "uvicorn.logging.AccessFormatter", "fmt": ACCESS_FORMAT},
-        },
+        "formatters": text if log_format == "text" else dict.fromkeys(text, json_lines),
         "handlers": {
             "default": stream | {"formatter": "default"},
             "access": stream | {"formatter": "access"},
@@ -116,6 +122,7 @@ class Service:
         port: int = 8000,
         log_level: LogLevel = "warning",
         access_log: bool = False,
+        log_format: LogFormat = "text",
     ) -> None:
         self.app = app
         limits: ServiceConfig = app.state.engine.station.service
@@ -123,7 +130,7 @@ class Service:
             app,
             host=host,
             port=port,
-            log_config=logging_config(log_level, access_log),
+            log_config=logging_config(log_level, access_log, log_format),
             log_level=None,  # set by log_config, the access log apart
             access_log=access_log,
             lifespan="on",
@@ -195,10 +202,12 @@ def serve(
     port: int,
     log_level: LogLevel = "warning",
     access_log: bool = True,
+    log_format: LogFormat = "text",
 ) -> None:
     """``turncal serve`` on the station ``bench`` yields: the ready line, then serve until
     SIGTERM or SIGINT; the bench is left (a simulator child stopped) on the way out."""
     exit_on_sigterm()
     with bench as station:
         app = create_app(build_engine(station, store, raw_dir))
-        asyncio.run(Service(app, host, port, log_level, access_log).run(print_ready))
+        service = Service(app, host, port, log_level, access_log, log_format)
+        asyncio.run(service.run(print_ready))

@@ -36,6 +36,13 @@ class LogLevelName(StrEnum):
     debug = "debug"
 
 
+class LogFormatName(StrEnum):
+    """``serve.LogFormat``'s values."""
+
+    text = "text"
+    json = "json"
+
+
 def serve(
     config: ConfigOption = None,
     sim: Annotated[
@@ -55,6 +62,10 @@ def serve(
     access_log: Annotated[
         bool, typer.Option(help="One line per request on stderr: client, request, status.")
     ] = True,
+    log_format: Annotated[
+        LogFormatName,
+        typer.Option(case_sensitive=False, help="text, or json: one JSON object per line."),
+    ] = LogFormatName.text,
 ) -> None:
     """Serve the REST API (OpenAPI at /docs) until SIGTERM or Ctrl-C.
 
@@ -74,7 +85,16 @@ def serve(
             bench = nullcontext(apply_overrides(load_station(chosen), turntable, imu or []))
         with opened_store(db) as (store, raw_dir):
             try:
-                serve_station(store, raw_dir, bench, host, port, log_level.value, access_log)
+                serve_station(
+                    store,
+                    raw_dir,
+                    bench,
+                    host,
+                    port,
+                    log_level.value,
+                    access_log,
+                    log_format.value,
+                )
             except ServeError as error:
                 fail(str(error), FAULT)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -70,3 +71,18 @@ def test_an_unknown_level_is_refused_naming_the_choices(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["serve", "--sim", "--log-level", "loud"])
     assert result.exit_code == 2
     assert "loud" in result.output and "warning" in result.output
+
+
+def test_json_logs_are_one_object_per_line(tmp_path: Path) -> None:
+    lines = served_logs(tmp_path, ("--log-format", "json", "--log-level", "info"))
+    entries = [json.loads(line) for line in lines]  # every line is JSON
+    access = [
+        (e["method"], e["path"], e["status"]) for e in entries if e["logger"] == "uvicorn.access"
+    ]
+    assert access == [
+        ("GET", "/api/v1/health", 200),
+        ("GET", "/api/v1/runs?limit=2", 200),
+        ("GET", "/api/v1/runs/999", 404),
+    ], lines
+    started = [e for e in entries if e["message"] == "Application startup complete."]
+    assert started and started[0]["level"] == "INFO" and started[0]["at"].endswith("+00:00")

@@ -23,13 +23,11 @@ from turncal.service.cli.common import (
 from turncal.service.cli.output import check_json_target, progress_bar, progress_printer, write_json
 from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import SearchPath, load_profile
-from turncal.service.plans.station_file import StationConfig
-from turncal.service.station.connections import StationDrivers, build_drivers
+from turncal.service.station.connections import build_drivers
 from turncal.service.station.run_control import RunHooks
 from turncal.service.station.runner import RunContext, RunResult, execute_run
 from turncal.service.station.unit_compensation import WriteReport
 from turncal.service.station.write_unit import VERIFY_PROFILE, write_approved
-from turncal.service.store import Store
 from turncal.service.store.runs import RunRequest, SlotRequest
 
 
@@ -63,60 +61,76 @@ def write(
         assert chosen is not None  # not the in-process bench: its units take no calibration
         station = chosen_station(chosen, slot, None, turntable, imu)
         drivers = build_drivers(station, {slot: serial})
-        with opened_store(db, existing=True) as (store, raw_dir):
-            report = asyncio.run(_write(station, drivers, store, slot, serial, version, actor))
-            out.print(
-                f"unit {serial} v{report.version} written into slot {slot}, saved; read back "
-                f"within {report.readback_difference:.2g}"
+        with opened_store(db, existing=True) as (store, raw_dir), progress_bar() as progress:
+            context = RunContext(station, drivers, store, raw_dir)
+            hooks = RunHooks(progress=progress_printer(progress))
+            report, result = asyncio.run(
+                _write_then_verify(context, slot, serial, version, actor, verify, profile, hooks)
             )
-            payload: dict[str, Any] = {"write": report.as_json()}
-            code = PASSED
-            if verify:
-                result = _verify(
-                    RunContext(station, drivers, store, raw_dir), store, slot, report, profile
-                )
-                checks = [check.as_json() for check in result.verifications.values()]
-                for check in result.verifications.values():
-                    out.print(check.summary())
-                for failed_slot, reason in result.failed_slots.items():
-                    out.print(f"slot {failed_slot}: {reason}")
-                payload["verification"] = {"run_id": result.run_id, "units": checks}
-                passed = all(check.passed for check in result.verifications.values())
-                code = PASSED if passed and not result.failed_slots else FAILED
+        out.print(
+            f"unit {serial} v{report.version} written into slot {slot}, saved; read back "
+            f"within {report.readback_difference:.2g}"
+        )
+        payload: dict[str, Any] = {"write": report.as_json()}
+        code = PASSED
+        if result is not None:
+            for check in result.verifications.values():
+                out.print(check.summary())
+            for failed_slot, reason in result.failed_slots.items():
+                out.print(f"slot {failed_slot}: {reason}")
+            checks = [check.as_json() for check in result.verifications.values()]
+            payload["verification"] = {"run_id": result.run_id, "units": checks}
+            passed = all(check.passed for check in result.verifications.values())
+            code = PASSED if passed and not result.failed_slots else FAILED
         write_json(json_out, payload)
         raise typer.Exit(code)
 
 
-async def _write(
-    station: StationConfig,
-    drivers: StationDrivers,
-    store: Store,
+async def _write_then_verify(
+    context: RunContext,
     slot: int,
     serial: str,
     version: int | None,
     actor: str,
-) -> WriteReport:
-    imu = drivers.imus[slot]
+    verify: bool,
+    profiles: list[str] | None,
+    hooks: RunHooks,
+) -> tuple[WriteReport, RunResult | None]:
+    """The write on the unit's own link, then (``verify``) the verification run, on one
+    event loop (the drivers' links belong to it)."""
+    imu = context.drivers.imus[slot]
+    station = context.station
     timeout_s = station.turntable.timeout_s
     try:
         async with asyncio.timeout(timeout_s * 5):
             await imu.connect()
-        return await write_approved(
-            imu, station.slot_by_id(slot).format, store, slot, serial, version, actor, timeout_s
+        report = await write_approved(
+            imu,
+            station.slot_by_id(slot).format,
+            context.store,
+            slot,
+            serial,
+            version,
+            actor,
+            timeout_s,
         )
     finally:
         with contextlib.suppress(Exception):
             await imu.close()
+    if not verify:
+        return report, None
+    return report, await _verify(context, slot, report, profiles, hooks)
 
 
-def _verify(
+async def _verify(
     context: RunContext,
-    store: Store,
     slot: int,
     report: WriteReport,
     profiles: list[str] | None,
+    hooks: RunHooks,
 ) -> RunResult:
     """The verification run of the written unit, in the lot and part of its version."""
+    store = context.store
     record = store.calibration(report.serial, report.version)
     calibrated = store.run(record.run_id).slot_of(report.serial)
     search = SearchPath.of(context.station)
@@ -124,6 +138,4 @@ def _verify(
     plan = accept_plan([load_profile(name, search) for name in names], context.station)
     requests = [SlotRequest(slot, report.serial, calibrated.lot, calibrated.part)]
     request = RunRequest(tuple(requests), names, calibrated.lot, calibrated.part, verify=True)
-    with progress_bar() as progress:
-        hooks = RunHooks(progress=progress_printer(progress))
-        return asyncio.run(execute_run(context, requests, plan, hooks, request=request))
+    return await execute_run(context, requests, plan, hooks, request=request)

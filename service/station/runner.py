@@ -15,7 +15,6 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
@@ -33,6 +32,7 @@ from turncal.service.plans.station_file import (
 from turncal.service.station.connections import StationDrivers
 from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.recorder import RunRecorder
+from turncal.service.station.run_compensation import neutralise_unit, restore_units
 from turncal.service.station.run_control import (
     RunAborted,
     RunControl,
@@ -41,15 +41,7 @@ from turncal.service.station.run_control import (
     Timeouts,
 )
 from turncal.service.station.sequencer import Sequencer
-from turncal.service.station.unit_compensation import (
-    COMPENSATION_EVENT,
-    AuditWrite,
-    Found,
-    found_in_journal,
-    found_json,
-    neutralise,
-    restore,
-)
+from turncal.service.station.unit_compensation import Found
 from turncal.service.station.verify import verify_slots
 from turncal.service.store import Store
 from turncal.service.store.runs import ProfileRef, RunRecord, RunRequest, RunSlot, SlotRequest
@@ -254,7 +246,8 @@ async def carry_out_run(
     finally:
         if raw is not None:  # whatever happened, what arrived is kept and recorded
             store.set_run_raw(run_id, str(raw.path), raw.close())
-        await _restore_units(context, run, neutral, recorder)
+        timeout_s = station.turntable.timeout_s * 5
+        await restore_units(store, context.drivers.imus, timeout_s, run, neutral, recorder)
     slots = [s.slot for s in sequencer.slots]
     if verify:
         result.verifications = await verify_slots(store, run_id, slots, recorder)
@@ -311,15 +304,16 @@ async def _ready_slots(
     setups = []
     station = context.station
     events = [] if verify else context.store.events(run.id)
+    timeout_s = station.turntable.timeout_s * 5
     for request in requests:
         imu = context.drivers.imus.get(request.slot)
         problem = (
-            "no IMU connection"
-            if imu is None
-            else await _identify(imu, request.serial, station.turntable.timeout_s * 5)
+            "no IMU connection" if imu is None else await _identify(imu, request.serial, timeout_s)
         )
         if imu is not None and problem is None and not verify:
-            problem = await _neutralise(context, run, request, imu, events, recorder, neutral)
+            problem = await neutralise_unit(
+                context.store, timeout_s, run, request, imu, events, recorder, neutral
+            )
         if hooks.link is not None:
             hooks.link(request.slot, problem)
         if imu is None or problem is not None:
@@ -335,54 +329,6 @@ async def _ready_slots(
             SlotSetup(request.slot, request.serial, imu, config.rate_hz, kinematics, grace_s)
         )
     return setups
-
-
-async def _neutralise(
-    context: RunContext,
-    run: RunRecord,
-    request: SlotRequest,
-    imu: Imu,
-    events: list[dict[str, Any]],
-    recorder: RunRecorder,
-    neutral: dict[int, Found],
-) -> str | None:
-    """Identity into the unit's compensation; None, or why the slot cannot be calibrated."""
-    before = found_in_journal(events, request.slot)
-    audit = _audit(context, run, request.slot, request.serial)
-    try:
-        async with asyncio.timeout(context.station.turntable.timeout_s * 5):
-            done = await neutralise(imu, before, audit)
-    except (ImuError, OSError, TimeoutError) as error:
-        return f"its compensation could not be set to identity: {error or type(error).__name__}"
-    if done is not None:
-        found, _ = done
-        if before is None:
-            recorder.event(COMPENSATION_EVENT, found_json(request.slot, request.serial, found))
-        neutral[request.slot] = found
-    return None
-
-
-async def _restore_units(
-    context: RunContext, run: RunRecord, neutral: dict[int, Found], recorder: RunRecorder
-) -> None:
-    """Put back what each unit held before the run; a unit that cannot be reached keeps
-    identity until its next power cycle (identity was never saved), and the journal says so."""
-    for slot, found in neutral.items():
-        imu = context.drivers.imus[slot]
-        serial = next(s.serial for s in run.slots if s.slot == slot)
-        try:
-            async with asyncio.timeout(context.station.turntable.timeout_s * 5):
-                await restore(imu, found, _audit(context, run, slot, serial))
-        except (ImuError, OSError, TimeoutError) as error:
-            recorder.event(
-                "compensation-not-restored",
-                {"slot": slot, "serial": serial, "error": str(error) or type(error).__name__},
-            )
-
-
-def _audit(context: RunContext, run: RunRecord, slot: int, serial: str) -> AuditWrite:
-    actor = run.created_by or context.station.name
-    return AuditWrite(context.store, actor, serial, {"slot": slot, "run_id": run.id})
 
 
 def journaled_links(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:

@@ -1,0 +1,55 @@
+"""``turncal write`` as a process against ``turncal sim``: the approved version written
+into the simulated VN-100 over TCP, saved, read back and verified; an Xsens unit refused."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.service.sim.test_wire import SERIALS, STATION
+from tests.support.wire import Simulator, calibrate
+from turncal.service.store import Store
+
+pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
+
+
+def turncal_write(
+    tmp_path: Path, where: dict[str, object], serial: str, slot: int
+) -> subprocess.CompletedProcess[str]:
+    imus = where["imu"]
+    assert isinstance(imus, dict)
+    command = [sys.executable, "-m", "turncal.service.cli", "write", serial, "--slot", str(slot)]
+    command += ["--config", str(tmp_path / "station.toml"), "--turntable", str(where["turntable"])]
+    command += [arg for s, url in imus.items() for arg in ("--imu", f"{s}={url}")]
+    command += ["--db", str(tmp_path / "db.sqlite"), "--json", str(tmp_path / f"write-{slot}.json")]
+    command += ["--actor", "line-7"]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600)
+
+
+def test_turncal_write_writes_saves_and_verifies(tmp_path: Path) -> None:
+    (tmp_path / "station.toml").write_text(STATION.format(speed=200.0))
+    simulator = Simulator(tmp_path / "station.toml", tmp_path / "truth.json")
+    try:
+        where = simulator.where
+        calibrate(tmp_path, where["turntable"], where["imu"], SERIALS, ["rapid"])
+        refused = turncal_write(tmp_path, where, SERIALS[2], 2)
+        assert refused.returncode == 2 and "is pending" in refused.stderr, refused.stderr
+        xsens = turncal_write(tmp_path, where, SERIALS[1], 1)
+        assert xsens.returncode == 2, xsens.stderr
+        assert "xsens unit takes no user calibration" in xsens.stderr, xsens.stderr
+        with Store.open(tmp_path / "db.sqlite") as store:
+            store.review_calibration(SERIALS[2], 1, "approve", "qa")
+        written = turncal_write(tmp_path, where, SERIALS[2], 2)
+        assert written.returncode == 0, written.stderr[-2000:]
+    finally:
+        simulator.stop()
+    result = json.loads((tmp_path / "write-2.json").read_text())
+    assert result["write"]["version"] == 1 and result["write"]["readback_difference"] < 1e-6
+    (check,) = result["verification"]["units"]
+    assert check["passed"] and check["serial"] == SERIALS[2], check
+    assert "calibration v1 in effect" in written.stdout, written.stdout
+    with Store.open(tmp_path / "db.sqlite") as store:
+        writes = [e for e in store.audit(limit=100) if e["method"] == "WRITE"]
+    assert sum(e["actor"] == "line-7" for e in writes) == 2, writes

@@ -32,6 +32,7 @@ import itertools
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
@@ -313,6 +314,9 @@ class CanImu:
         self._waiter: tuple[asyncio.AbstractEventLoop, asyncio.Future[None]] | None = None
         self._rate_hz: float | None = None
         self._previous: tuple[int, int] | None = None  # last unwrapped (counter, ticks)
+        self._side_routes: dict[int, Callable[[bytes], bool]] = {}
+        """Frame id -> a handler of frames other than samples and Identity (reader thread);
+        True wakes the waiting coroutine."""
 
     async def connect(self) -> None:
         """Open the bus and start the reader thread (a fresh bus, so a reconnect starts clean)."""
@@ -396,7 +400,7 @@ class CanImu:
             lost_samples=lost,
         )
 
-    def _send(self, name: str, values: dict[str, int]) -> None:
+    def _send(self, name: str, values: dict[str, float]) -> None:
         """Encode and send message ``name`` to this node; a send failure raises ImuError."""
         bus = self._live_bus()
         message = self.dbc.message(name)
@@ -462,7 +466,12 @@ class CanImu:
                 continue
             stamp = time.monotonic()
             frame_id = frame.arbitration_id | (EXTENDED_FLAG if frame.is_extended_id else 0)
-            if feed(frame_id, b"" if frame.is_remote_frame else frame.data, stamp):
+            data = b"" if frame.is_remote_frame else bytes(frame.data)
+            side = self._side_routes.get(frame_id)
+            if side is not None:
+                if side(data):
+                    self._notify()
+            elif feed(frame_id, data, stamp):
                 self._notify()
 
 

@@ -7,6 +7,9 @@ unit powered up: it sends Identity once, then obeys Commands until cancelled:
 Start at RateHz starts the link at that rate and streams every sample as its Accel,
 Gyro and Time frames (in that order, encoded with cantools), Stop stops it, Identify
 sends Identity. Samples go out in blocks as ``streaming.stream_blocks`` paces them.
+When the DBC describes the compensation (``can_compensation``), the unit keeps its
+registers in ``memory``, answers CompensationSet, ReadCompensation and SaveCompensation,
+and sends ``C (raw - B)``.
 ``drop_fraction`` (read live) is the probability that a frame is not sent,
 drawn from an rng seeded by ``seed``.
 """
@@ -26,7 +29,15 @@ from cantools.database.can import Message
 from numpy.typing import NDArray
 
 from turncal.drivers.imu.base import SampleBlock
+from turncal.drivers.imu.can_compensation import (
+    COMPENSATION_COMMANDS,
+    IN_EFFECT,
+    SAVED,
+    takes_compensation,
+)
 from turncal.drivers.imu.can_imu import COMMANDS, ImuDbc, load_imu_dbc
+from turncal.drivers.imu.compensation import TRIADS, Compensation
+from turncal.drivers.sim.compensation_memory import CompensationMemory
 from turncal.drivers.sim.streaming import StreamingLink, stream_blocks
 
 FIRMWARE = (1, 0, 0)
@@ -46,9 +57,15 @@ class CanImuSimulator:
         dbc_path: str | None = None,
         drop_fraction: float = 0.0,
         seed: int = 0,
+        memory: CompensationMemory | None = None,
     ) -> None:
         self.dbc: ImuDbc = load_imu_dbc(dbc_path)
-        names = ("Accel", "Gyro", "Time", "Identity", "Command")
+        self.compensated = takes_compensation(self.dbc)
+        self.memory = memory if memory is not None else CompensationMemory()
+        """The unit's compensation registers (applied only when its DBC describes them)."""
+        names: tuple[str, ...] = ("Accel", "Gyro", "Time", "Identity", "Command")
+        if self.compensated:
+            names += ("CompensationSet", "CompensationValue")
         extended = [name for name in names if self.dbc.message(name).is_extended_frame]
         if extended:
             raise ValueError(f"DBC {self.dbc.path}: {extended} use 29-bit ids; send takes 11-bit")
@@ -67,7 +84,7 @@ class CanImuSimulator:
         self._counters = self.dbc.modulus("Time", "SampleCounter")
         self._ticks = self.dbc.modulus("Time", "SampleTime")
         self._tick_s = self.dbc.scale("Time", "SampleTime")
-        self._inbox: deque[tuple[str, float]] = deque()
+        self._inbox: deque[tuple[str, tuple[float, ...]]] = deque()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._woken: asyncio.Event | None = None
         self._stream: asyncio.Task[None] | None = None
@@ -76,14 +93,24 @@ class CanImuSimulator:
         """The rate streaming at (Hz), None while stopped."""
 
     def receive(self, frame_id: int, data: bytes) -> None:
-        """A frame from the host (any thread): Commands to this node are queued for ``run``."""
-        if frame_id != self._ids["Command"] or len(data) != self._command.length:
+        """A frame from the host (any thread): Commands and compensation values to this node
+        are queued for ``run``."""
+        if self.compensated and frame_id == self._ids["CompensationSet"]:
+            message = self.dbc.message("CompensationSet")
+            if len(data) != message.length:
+                return
+            values = cast(dict[str, float], message.decode(data, decode_choices=False))
+            arguments = (values["Triad"], values["Element"], values["Value"])
+            self._inbox.append(("CompensationSet", arguments))
+        elif frame_id == self._ids["Command"] and len(data) == self._command.length:
+            values = cast(dict[str, float], self._command.decode(data, decode_choices=False))
+            command = self._commands.get(int(values["Command"]))
+            known = COMMANDS + (COMPENSATION_COMMANDS if self.compensated else ())
+            if command not in known:
+                return
+            self._inbox.append((command, (float(values["RateHz"]),)))
+        else:
             return
-        values = cast(dict[str, float], self._command.decode(data, decode_choices=False))
-        command = self._commands.get(int(values["Command"]))
-        if command not in COMMANDS:
-            return
-        self._inbox.append((command, float(values["RateHz"])))
         loop, woken = self._loop, self._woken
         if loop is not None and woken is not None:
             with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
@@ -103,7 +130,8 @@ class CanImuSimulator:
             while True:
                 self._woken.clear()
                 while self._inbox:
-                    await self._obey(*self._inbox.popleft())
+                    command, arguments = self._inbox.popleft()
+                    await self._obey(command, arguments)
                 if self._stream is not None and self._stream.done():
                     self._stream.result()  # a failed send ends the unit
                 await self._woken.wait()
@@ -111,8 +139,16 @@ class CanImuSimulator:
             await self._stop_stream()
             self._loop = None
 
-    async def _obey(self, command: str, rate_hz: float) -> None:
-        if command == "Identify":
+    async def _obey(self, command: str, arguments: tuple[float, ...]) -> None:
+        rate_hz = arguments[0]
+        if command == "CompensationSet":
+            self._set_value(int(arguments[0]), int(arguments[1]), arguments[2])
+        elif command == "ReadCompensation":
+            self._send_values(IN_EFFECT)
+        elif command == "SaveCompensation":
+            self.memory.save()
+            self._send_values(SAVED)
+        elif command == "Identify":
             self._send_identity()
         elif command == "Stop":
             await self._stop_stream()
@@ -146,6 +182,8 @@ class CanImuSimulator:
 
     def encode(self, block: SampleBlock) -> list[tuple[int, bytes]]:
         """The frames of ``block``: (frame id, data), three per sample in sending order."""
+        if self.compensated:
+            block = self.memory.apply(block)
         accel_message, gyro_message, time_message = (
             self.dbc.message(name) for name in ("Accel", "Gyro", "Time")
         )
@@ -176,6 +214,29 @@ class CanImuSimulator:
             frames.append((gyro_id, gyro_message.encode(gyro_values, strict=False)))
             frames.append((time_id, time_message.encode(time_values, strict=False)))
         return frames
+
+    def _set_value(self, triad_index: int, element: int, value: float) -> None:
+        """One value into effect (out-of-range triads and elements are ignored), echoed."""
+        if not (0 <= triad_index < len(TRIADS) and 0 <= element < 12):
+            return
+        triad = TRIADS[triad_index]
+        values = self.memory.active[triad].values
+        values[element] = value
+        with contextlib.suppress(ValueError):  # not finite: the unit keeps what it had
+            self.memory.write(triad, Compensation.of_values(values))
+        self._send_value(IN_EFFECT, triad_index, element)
+
+    def _send_values(self, source: int) -> None:
+        for triad_index in range(len(TRIADS)):
+            for element in range(12):
+                self._send_value(source, triad_index, element)
+
+    def _send_value(self, source: int, triad_index: int, element: int) -> None:
+        held = self.memory.active if source == IN_EFFECT else self.memory.saved
+        value = float(held[TRIADS[triad_index]].values[element])
+        message = self.dbc.message("CompensationValue")
+        frame = {"Triad": triad_index, "Element": element, "Source": source, "Value": value}
+        self._send(self._ids["CompensationValue"], message.encode(frame))
 
     def _send_identity(self) -> None:
         major, minor, patch = FIRMWARE

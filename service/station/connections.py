@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from urllib.parse import urlsplit
 
 from turncal.drivers.imu import Imu
-from turncal.drivers.imu.can_imu import CanImu
+from turncal.drivers.imu.can_compensation import can_imu_unit
 from turncal.drivers.imu.vectornav import VectorNavImu
 from turncal.drivers.imu.xsens import XsensImu
 from turncal.drivers.link import SerialSettings
@@ -153,7 +153,7 @@ def build_drivers(station: StationConfig, serials: Mapping[int, str]) -> Station
         elif slot.format == "vectornav":
             imus[slot_id] = VectorNavImu(slot.url, timeout, _settings(slot.serial))
         elif slot.format == "can-dbc":
-            imus[slot_id] = CanImu(slot.url, slot.can_node, timeout, slot.dbc)
+            imus[slot_id] = can_imu_unit(slot.url, slot.can_node, timeout, slot.dbc)
         else:
             raise DriverConfigError(
                 f"slot {slot_id}: IMU format {slot.format!r} is not available yet"

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from turncal.drivers.imu.base import Imu, ImuError, ImuTimeout, SampleBlock
+from turncal.drivers.imu.can_compensation import CompensatedCanImu, can_imu_unit
 from turncal.drivers.imu.can_imu import DEFAULT_DBC, CanImu, FrameAssembler, load_imu_dbc
+from turncal.drivers.imu.compensation import CompensatedImu, Compensation
 from turncal.drivers.sim.bench import SimBench
 from turncal.drivers.sim.can_imu_server import CanImuSimulator
 from turncal.drivers.sim.imu_model import ImuTruth, Site, true_inputs
@@ -74,7 +76,7 @@ def run(body: Body, drop_fraction: float = 0.0) -> None:
         sim = CanImuSimulator(bench.imu(1), NODE, send, drop_fraction=drop_fraction, seed=9)
         notifier = can.Notifier(unit_bus, [lambda m: sim.receive(m.arbitration_id, m.data)])
         unit = asyncio.create_task(sim.run())
-        imu = CanImu(f"virtual://{channel}", NODE, TIMEOUT_S)
+        imu = can_imu_unit(f"virtual://{channel}", NODE, TIMEOUT_S)
         await imu.connect()
         try:
             await asyncio.wait_for(body(bench, sim, imu), 10.0)
@@ -181,7 +183,7 @@ def test_counter_gaps_and_wraps_over_a_virtual_bus() -> None:
     async def main() -> None:
         channel = new_channel()
         unit_bus = can.Bus(interface="virtual", channel=channel)
-        imu = CanImu(f"virtual://{channel}", NODE, TIMEOUT_S)
+        imu = can_imu_unit(f"virtual://{channel}", NODE, TIMEOUT_S)
         await imu.connect()
         await imu.start(100.0)  # 100 ticks of 100 us per sample
         first = (1 << 32) - 3
@@ -211,6 +213,31 @@ def test_counter_gaps_and_wraps_over_a_virtual_bus() -> None:
 
 
 # ------------------------------------------------------------- the simulator
+def test_the_compensation_is_read_written_saved_and_applied() -> None:
+    """The shipped DBC's unit takes a compensation: identity at first; a gyro bias of
+    0.1 rad/s on x written value by value, echoed, saved; the stream then carries it."""
+
+    async def body(bench: SimBench, sim: CanImuSimulator, imu: CanImu) -> None:
+        assert isinstance(imu, CompensatedCanImu) and isinstance(imu, CompensatedImu)
+        assert (await imu.read_compensation("gyro")).is_identity()
+        await imu.start(100.0)
+        before = joined(await collect(imu, 200), "angular_rate")
+        await imu.stop()
+        offset = Compensation.of_values([1, 0, 0, 0, 1, 0, 0, 0, 1, 0.1, 0, 0])
+        await imu.write_compensation("gyro", offset)
+        assert sim.memory.saved["gyro"].is_identity() and sim.memory.writes == 12
+        await imu.save_compensation()
+        assert sim.memory.saved["gyro"].largest_difference(offset) < 1e-7
+        assert (await imu.read_compensation("gyro")).largest_difference(offset) < 1e-7
+        assert (await imu.read_compensation("accel")).is_identity()
+        await imu.start(100.0)
+        after = joined(await collect(imu, 200), "angular_rate")
+        shift = after.mean(axis=0) - before.mean(axis=0)
+        np.testing.assert_allclose(shift, [-0.1, 0.0, 0.0], atol=1e-3)  # noise: ~1e-5
+
+    run(body)
+
+
 def test_identify_gives_the_units_serial() -> None:
     async def body(bench: SimBench, sim: CanImuSimulator, imu: CanImu) -> None:
         assert isinstance(imu, Imu)

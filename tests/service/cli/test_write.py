@@ -1,5 +1,6 @@
 """``turncal write`` as a process against ``turncal sim``: the approved version written
-into the simulated VN-100 over TCP, saved, read back and verified; an Xsens unit refused."""
+into the simulated VN-100 over TCP, or into the DBC CAN IMU over the socketcand hub, saved,
+read back and verified; the Xsens unit in slot 1 refused."""
 
 import json
 import subprocess
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.service.sim.test_wire import SERIALS, STATION
+from tests.service.sim import test_transports, test_wire
 from tests.support.wire import Simulator, calibrate
 from turncal.service.store import Store
 
@@ -28,27 +29,36 @@ def turncal_write(
     return subprocess.run(command, capture_output=True, text=True, timeout=600)
 
 
-def test_turncal_write_writes_saves_and_verifies(tmp_path: Path) -> None:
-    (tmp_path / "station.toml").write_text(STATION.format(speed=200.0))
+STATIONS = {
+    "vectornav": (test_wire.STATION.format(speed=200.0), test_wire.SERIALS),
+    "can-dbc": (test_transports.STATION, test_transports.SERIALS),
+}
+
+
+@pytest.mark.parametrize("unit", list(STATIONS))
+def test_turncal_write_writes_saves_and_verifies(tmp_path: Path, unit: str) -> None:
+    """Slot 2 holds the unit that takes a calibration."""
+    station, serials = STATIONS[unit]
+    (tmp_path / "station.toml").write_text(station)
     simulator = Simulator(tmp_path / "station.toml", tmp_path / "truth.json")
     try:
         where = simulator.where
-        calibrate(tmp_path, where["turntable"], where["imu"], SERIALS, ["rapid"])
-        refused = turncal_write(tmp_path, where, SERIALS[2], 2)
+        calibrate(tmp_path, where["turntable"], where["imu"], serials, ["rapid"])
+        refused = turncal_write(tmp_path, where, serials[2], 2)
         assert refused.returncode == 2 and "is pending" in refused.stderr, refused.stderr
-        xsens = turncal_write(tmp_path, where, SERIALS[1], 1)
+        xsens = turncal_write(tmp_path, where, serials[1], 1)
         assert xsens.returncode == 2, xsens.stderr
         assert "xsens unit takes no user calibration" in xsens.stderr, xsens.stderr
         with Store.open(tmp_path / "db.sqlite") as store:
-            store.review_calibration(SERIALS[2], 1, "approve", "qa")
-        written = turncal_write(tmp_path, where, SERIALS[2], 2)
+            store.review_calibration(serials[2], 1, "approve", "qa")
+        written = turncal_write(tmp_path, where, serials[2], 2)
         assert written.returncode == 0, written.stderr[-2000:]
     finally:
         simulator.stop()
     result = json.loads((tmp_path / "write-2.json").read_text())
     assert result["write"]["version"] == 1 and result["write"]["readback_difference"] < 1e-6
     (check,) = result["verification"]["units"]
-    assert check["passed"] and check["serial"] == SERIALS[2], check
+    assert check["passed"] and check["serial"] == serials[2], check
     assert "calibration v1 in effect" in written.stdout, written.stdout
     with Store.open(tmp_path / "db.sqlite") as store:
         writes = [e for e in store.audit(limit=100) if e["method"] == "WRITE"]

@@ -315,6 +315,17 @@ class IssuedKey(KeyView):
     key: str = Field(description="The whole key; shown this once and never stored.")
 
 
+class WebhookStatus(BaseModel):
+    """Where one webhook of the station file stands (since the service started)."""
+
+    name: str
+    url: str
+    events: list[str]
+    delivered_event_id: int = Field(description="Journal event delivered (or skipped) last.")
+    failures: int = Field(description="Tries that failed since the service started.")
+    last_error: str | None = Field(description="Why the last try failed; None once delivered.")
+
+
 class AuditEntry(BaseModel):
     id: int
     at: str

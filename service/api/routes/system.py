@@ -11,7 +11,7 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from turncal.service.api import API_PREFIX, EngineDep
 from turncal.service.api.auth import AdminKey, StationKey
-from turncal.service.api.models import AuditEntry, Health
+from turncal.service.api.models import AuditEntry, Health, WebhookStatus
 from turncal.service.api.paging import (
     Before,
     Cursor,
@@ -67,6 +67,24 @@ def list_audit(
     page = page_of(found, limit, lambda entry: int(entry["id"]))
     link_next(request, response, page.next_key)
     return page.items
+
+
+@router.get(
+    "/webhooks", response_model=list[WebhookStatus], responses=problem_responses(401, 403)
+)
+def list_webhooks(engine: EngineDep, _: AdminKey) -> list[dict[str, Any]]:
+    """Each webhook: what it delivered last, its failed tries and the last error."""
+    return [
+        {
+            "name": hook.config.name,
+            "url": hook.config.url,
+            "events": list(hook.config.events),
+            "delivered_event_id": hook.state.delivered_event_id,
+            "failures": hook.state.failures,
+            "last_error": hook.state.last_error,
+        }
+        for hook in engine.webhooks
+    ]
 
 
 @metrics_router.get(

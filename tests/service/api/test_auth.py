@@ -99,6 +99,7 @@ REFUSED_TO_STATION = [
     ("POST", "/api/v1/keys", {"name": "mine", "role": "admin"}, "admin"),
     ("POST", "/api/v1/keys/1/revoke", None, "admin"),
     ("GET", "/api/v1/audit", None, "admin"),
+    ("GET", "/api/v1/webhooks", None, "admin"),
 ]
 
 

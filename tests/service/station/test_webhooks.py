@@ -141,12 +141,20 @@ def test_a_receiver_down_then_slow_then_up_gets_everything_once_in_order(
             with service.client("station") as client:
                 metrics = client.get("/metrics").text
             assert 'turncal_webhook_deliveries_total{outcome="failed",webhook="mes"}' in metrics
+            with service.client("admin") as admin:
+                (status,) = admin.get("/api/v1/webhooks").json()
+            assert (status["name"], status["events"]) == ("mes", ["run", "calibration"]), status
+            assert status["failures"] >= 1 and "ConnectError" in status["last_error"], status
+            assert status["delivered_event_id"] < first[1]
             receiver.delay_s = 1.5  # slow: the tries time out, the receiver got them all the same
             with receiver.listening(free_port):
                 wait_until(lambda: len(receiver.requests) >= 2, "two slow deliveries")
                 assert store.webhook_cursor("mes") < first[1]
                 receiver.delay_s = 0.0
                 wait_until(lambda: store.webhook_cursor("mes") >= first[2], "delivery when up")
+                with service.client("admin") as admin:
+                    (status,) = admin.get("/api/v1/webhooks").json()
+                assert status["last_error"] is None and status["delivered_event_id"] >= first[2]
         with Store.open(tmp_path / "turncal.sqlite") as stopped:  # the service is stopped
             second = journal_run(stopped, station.name, "W0002", "aborted")
         with running_service(station, tmp_path) as service, receiver.listening(free_port):

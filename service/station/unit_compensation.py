@@ -14,6 +14,7 @@ user calibration (Xsens, the in-process simulator) is refused with its format na
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +39,8 @@ class CompensationRefused(RuntimeError):
 
 
 Found = dict[Triad, Compensation]
+AuditHook = Callable[[Triad, Compensation, str], None]
+"""Records one register write: triad, values, purpose (``AuditWrite`` into the audit log)."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +66,7 @@ class WriteReport:
 
 
 async def neutralise(
-    imu: Imu, found_before: Found | None, audit: AuditWrite
+    imu: Imu, found_before: Found | None, audit: AuditHook
 ) -> tuple[Found, bool] | None:
     """Identity into every triad that is not; (what the unit held, whether anything was
     written). ``found_before``: what a resumed run found the first time. None: the unit
@@ -81,7 +84,7 @@ async def neutralise(
     return found, wrote
 
 
-async def restore(imu: Imu, found: Found, audit: AuditWrite) -> None:
+async def restore(imu: Imu, found: Found, audit: AuditHook) -> None:
     """Put back what a calibration run found (not saved: it is what the unit saved)."""
     if not isinstance(imu, CompensatedImu):
         return
@@ -158,7 +161,7 @@ def compensated(imu: Imu, format_name: str, serial: str) -> CompensatedImu:
 
 
 async def write_calibration(
-    imu: CompensatedImu, record: CalibrationRecord, audit: AuditWrite
+    imu: CompensatedImu, record: CalibrationRecord, audit: AuditHook
 ) -> WriteReport:
     """Write, save and read back the registers that undo ``record`` in the connected unit.
 

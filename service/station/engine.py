@@ -99,8 +99,8 @@ class RunEngine:
         self._live: LiveRun | None = None
         self._start_lock = asyncio.Lock()
         self._imu_health: dict[int, dict[str, Any]] = {}
-        self._steps_of_run: dict[int, int] = {}  # of the runs launched here
         self._steps_of_plan: dict[tuple[tuple[str, ...], tuple[ProfileRef, ...]], int | None] = {}
+        """Steps of a plan by its profiles' names and hashes (None: they changed since)."""
         hook_metrics = WebhookMetrics(self.registry)
         self.webhooks = [
             WebhookSender(hook, webhook_secret(hook), store, station.name, hook_metrics)
@@ -367,7 +367,7 @@ class RunEngine:
     def _launch(self, run_id: int, plan: CheckedPlan, skip_steps: int) -> None:
         live = LiveRun(run_id, plan, RunControl(), skip_steps, time.monotonic())
         self._live = live
-        self._steps_of_run[run_id] = plan.steps
+        self._steps_of_plan[_plan_key(self.store.run(run_id))] = plan.steps
         self._metrics.run_active.set(1)
         live.task = asyncio.create_task(self._execute(live))
 
@@ -457,12 +457,9 @@ class RunEngine:
         return RunRecorder(self.store, run_id, self.events)
 
     def _total_steps(self, run: RunRecord) -> int | None:
-        """The steps of the run's plan: known since its launch, or from its profiles (the
-        same names and hashes have the same steps; None when they changed since)."""
-        if run.id in self._steps_of_run:
-            return self._steps_of_run[run.id]
-        names = run.request.profiles if run.request is not None else ()
-        plan = (names, run.profiles)
+        """The steps of the run's plan: known since a launch of the same plan, or from its
+        profiles (the same names and hashes have the same steps; None when they changed)."""
+        plan = _plan_key(run)
         if plan not in self._steps_of_plan:
             try:
                 profiles = recorded_profiles(run, self.search)
@@ -514,6 +511,11 @@ class RunEngine:
             return accept_plan(recorded_profiles(run, self.search), self.station)
         except (RunError, PlanRefused) as error:
             raise InvalidState(run.id, run.status, f"resume ({error})") from None
+
+
+def _plan_key(run: RunRecord) -> tuple[tuple[str, ...], tuple[ProfileRef, ...]]:
+    """A run's plan as its profiles' names (as asked) and their names and hashes."""
+    return (run.request.profiles if run.request is not None else (), run.profiles)
 
 
 def _text(error: BaseException) -> str:

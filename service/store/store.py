@@ -180,13 +180,9 @@ class Store(
             conditions.append(units.c.part == part)
         if after is not None:
             conditions.append(units.c.serial > after)
-        query = query.where(*conditions)
-        if limit is not None:
-            query = query.limit(limit)
-            chosen = select(units.c.serial).where(*conditions).order_by(units.c.serial).limit(limit)
-            reviews = reviews.where(units.c.serial.in_(chosen))
-        else:
-            reviews = reviews.where(*conditions)
+        chosen = select(units.c.serial).where(*conditions).order_by(units.c.serial).limit(limit)
+        query = query.where(*conditions).limit(limit)
+        reviews = reviews.where(units.c.serial.in_(chosen))  # the reviews of the units listed
         with self._read("summarise units") as conn:
             found = [dict(row) for row in conn.execute(query).mappings()]
             reviewed: dict[str, list[dict[str, Any]]] = {}

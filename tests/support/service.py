@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -13,6 +12,8 @@ from typing import Any
 
 import httpx
 
+from turncal.client.events import parse_stream
+from turncal.client.results import Event
 from turncal.service.api.app import create_app
 from turncal.service.api.problems import PROBLEM_MEDIA_TYPE
 from turncal.service.plans.station_file import StationConfig
@@ -84,28 +85,8 @@ def start_body(serials: dict[int, str] | None = None, lot: str = "L-API") -> dic
     }
 
 
-@dataclass(frozen=True)
-class Message:
-    """One Server-Sent Event: its name, its JSON data and its id (None when it had none)."""
-
-    name: str
-    data: dict[str, Any]
-    id: str | None
-
-
-def sse_messages(response: httpx.Response) -> Iterator[Message]:
-    """The messages of an event stream as they arrive; keep-alive comments skipped."""
-    fields: dict[str, list[str]] = {}
-    for line in response.iter_lines():
-        if not line:
-            if "data" in fields:
-                name = fields.get("event", ["message"])[-1]
-                ids = fields.get("id")
-                yield Message(name, json.loads("\n".join(fields["data"])), ids[-1] if ids else None)
-            fields = {}
-        elif not line.startswith(":"):
-            field, _, value = line.partition(":")
-            fields.setdefault(field, []).append(value.removeprefix(" "))
+Message = Event
+"""One Server-Sent Event, as the client parses it (``turncal.client.events``)."""
 
 
 @contextmanager
@@ -114,7 +95,7 @@ def run_events(client: httpx.Client, run_id: int) -> Iterator[Iterator[Message]]
     with client.stream("GET", f"/api/v1/runs/{run_id}/events") as response:
         assert response.status_code == 200, response.read()
         assert response.headers["content-type"].startswith("text/event-stream")
-        yield sse_messages(response)
+        yield parse_stream(response.iter_lines())
 
 
 def follow(client: httpx.Client, run_id: int) -> list[Message]:

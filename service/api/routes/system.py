@@ -69,9 +69,7 @@ def list_audit(
     return page.items
 
 
-@router.get(
-    "/webhooks", response_model=list[WebhookStatus], responses=problem_responses(401, 403)
-)
+@router.get("/webhooks", response_model=list[WebhookStatus], responses=problem_responses(401, 403))
 def list_webhooks(engine: EngineDep, _: AdminKey) -> list[dict[str, Any]]:
     """Each webhook: what it delivered last, its failed tries and the last error."""
     return [

@@ -23,9 +23,9 @@ from tests.support.service import (
     follow,
     run_events,
     run_to_end,
-    sse_messages,
     start_body,
 )
+from turncal.client.events import parse_stream
 from turncal.service.calibration.records import WindowRecord
 from turncal.service.serve import SIM_SERIALS
 
@@ -236,7 +236,8 @@ def test_unknown_runs_are_404(live: LiveService) -> None:
 def test_the_station_stream_carries_table_events(live: LiveService) -> None:
     with live.client("station") as station, station.stream("GET", "/api/v1/events") as response:
         assert response.status_code == 200
-        first_table = next(m for m in sse_messages(response) if m.name == "table")
+        lines = response.iter_lines()
+        first_table = next(m for m in parse_stream(lines) if m.name == "table")
     assert len(first_table.data["position_deg"]) == 3 and first_table.data["run_id"] is None
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -30,6 +30,7 @@ from turncal.drivers.sim.imu_model import (
     Site,
     parameter_truth,
 )
+from turncal.drivers.sim.thermal import ThermalChamber, ThermalConstants
 from turncal.drivers.sim.truth import UnitTruth
 from turncal.drivers.turntable.base import (
     AXES,
@@ -104,6 +105,7 @@ class SimBench:
         speed: float = 100.0,
         rate_hz: Mapping[int, float] | None = None,
         seed: int = 0,
+        chamber: ThermalConstants | None = None,
     ) -> None:
         axis_limits = tuple(limits) if limits is not None else (DEFAULT_LIMITS,) * 3
         if len(axis_limits) != 3:
@@ -117,8 +119,19 @@ class SimBench:
         if any(slot < 0 for slot in self._truths):
             raise ValueError("slot numbers must be non-negative")
         self._rate_hz = {slot: (rate_hz or {}).get(slot, DEFAULT_RATE_HZ) for slot in self._truths}
+        self.chamber = (
+            None if chamber is None else ThermalChamber(chamber, self.slots, self.clock.now())
+        )
+        """The chamber around the table when the bench has one: it sets each unit's
+        temperature (and so its bias, through the bias temperature coefficients)."""
         self._units = {
-            slot: ImuSimulator(truth, site, self.geometry, np.random.default_rng([seed, slot]))
+            slot: ImuSimulator(
+                truth,
+                site,
+                self.geometry,
+                np.random.default_rng([seed, slot]),
+                self._unit_temperature(slot),
+            )
             for slot, truth in self._truths.items()
         }
         self._links: dict[int, SimImuLink] = {}
@@ -126,6 +139,12 @@ class SimBench:
         self._fault_latched = False
         self._fault_cause = False
         self._link_up = True
+
+    def _unit_temperature(self, slot: int) -> Callable[[FloatArray], FloatArray] | None:
+        chamber = self.chamber
+        if chamber is None:
+            return None
+        return lambda times: chamber.unit_temperature(slot, times)
 
     # ---------------------------------------------------------------- truth
     def now(self) -> float:

@@ -29,6 +29,9 @@ class Faults:
       jumps once per value set, and clearing it keeps the counter where it is.
     - ``refuse_next_command``: the next ACL line holding a set command is refused
       with ESR bit 4; the server clears the flag when it uses it.
+    - ``drop_chamber_link``: as ``drop_table_link``, for the chamber's controller.
+    - ``chamber_input_error``: the chamber's air sensor reads open (``ERROR?`` says
+      ERROR, the process value -999.9).
     """
 
     corrupt_fraction: float = 0.0
@@ -37,6 +40,8 @@ class Faults:
     stall_table: bool = False
     stall_imu: bool = False
     open_interlock: bool = False
+    drop_chamber_link: bool = False
+    chamber_input_error: bool = False
     refuse_next_command: bool = False
     corrupt_burst: int = 0
     jump_imu_counter: int = 0

@@ -336,11 +336,19 @@ class ImuSimulator:
     """A unit's outputs over successive calls: keeps the bias-walk state and its own rng."""
 
     def __init__(
-        self, truth: ImuTruth, site: Site, geometry: SimGeometry, rng: np.random.Generator
+        self,
+        truth: ImuTruth,
+        site: Site,
+        geometry: SimGeometry,
+        rng: np.random.Generator,
+        temperature: Callable[[FloatArray], FloatArray] | None = None,
     ) -> None:
         self.truth = truth
         self.site = site
         self.geometry = geometry
+        self.temperature = temperature
+        """The unit's temperature (degC) at true times, when a chamber sets it; None: the
+        truth's own slow drift (``ImuTruth.temperature_at``)."""
         self._rng = rng
         self._last_t: float | None = None
         self._accel_walk = np.zeros(3)
@@ -379,7 +387,7 @@ class ImuSimulator:
             truth.mounting,
             truth.lever_arm_m,
         )
-        temperature = truth.temperature_at(t)
+        temperature = truth.temperature_at(t) if self.temperature is None else self.temperature(t)
         warm = (temperature - truth.temperature_c)[:, None]
         root_dt = np.sqrt(steps)[:, None]
         shape = (t.size, 3)

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from turncal.drivers.imu.base import SampleBlock
 from turncal.drivers.sim.acl_server import AclConnection, AclController
 from turncal.drivers.sim.bench import SimBench, SimImuLink
+from turncal.drivers.sim.chamber_server import F4tSession
 from turncal.drivers.sim.compensation_memory import CompensationMemory
 from turncal.drivers.sim.faults import Faults
 from turncal.drivers.sim.streaming import stream_blocks
@@ -51,6 +52,7 @@ class ServerUrls(TypedDict):
     turntable: str
     turntable_pty: NotRequired[str]
     imu: dict[int, str]
+    chamber: NotRequired[str]
 
 
 class ImuSession(Protocol):
@@ -377,8 +379,9 @@ class SimServers:
     ) -> ServerUrls:
         """Start every server (and the ACL pty if ``ptys``); where to connect.
 
-        ``ports`` may fix the TCP port of "turntable" and of each slot (as "1",
-        "2", ...); missing or 0 means a free port.
+        ``ports`` may fix the TCP port of "turntable", of each slot (as "1",
+        "2", ...) and of "chamber" (served when the bench has one); missing or 0
+        means a free port.
         """
         ports = ports or {}
         if self._watch is not None:
@@ -405,6 +408,10 @@ class SimServers:
             endpoint = _Endpoint(imu.serve, lambda: self.faults.drop_imu_link, True)
             self._endpoints.append(endpoint)
             urls["imu"][slot] = await endpoint.start(host, ports.get(str(slot), 0))
+        if self.bench.chamber is not None:
+            chamber = _Endpoint(self._serve_chamber, lambda: self.faults.drop_chamber_link, False)
+            self._endpoints.append(chamber)
+            urls["chamber"] = await chamber.start(host, ports.get("chamber", 0))
         self._watch = asyncio.create_task(self._watch_faults())
         return urls
 
@@ -434,6 +441,14 @@ class SimServers:
         while data := await channel.read():
             self._sync()
             reply = await connection.feed(data)
+            if reply:
+                channel.write(reply)
+
+    async def _serve_chamber(self, channel: _Channel) -> None:
+        assert self.bench.chamber is not None
+        session = F4tSession(self.bench, self.bench.chamber, self.faults)
+        while data := await channel.read():
+            reply = session.feed(data)
             if reply:
                 channel.write(reply)
 

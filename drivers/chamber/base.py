@@ -57,8 +57,9 @@ class Chamber(Protocol):
         """Condition the air toward ``setpoint_c``, ramping at ``ramp_c_per_min`` (None: at
         once); the controller's read-back must agree."""
 
-    async def safe_state(self, idle_c: float) -> None:
-        """Stop ramping and hold ``idle_c`` (a temperature safe for units and table)."""
+    async def safe_state(self) -> None:
+        """Stop conditioning (no ramp, output off): the air drifts back to ambient. What a
+        fault asks for: a chamber whose sensor failed must not go on heating or cooling."""
 
     async def close(self) -> None:
         """Close the link (the chamber keeps conditioning as it was told)."""

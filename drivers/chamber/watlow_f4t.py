@@ -80,9 +80,20 @@ class WatlowF4t:
         await self._set_number(f"{LOOP}:SPOINT", setpoint_c)
         await self._set(f"{ENABLE_OUTPUT} ON", f"{ENABLE_OUTPUT}?", "ON")
 
-    async def safe_state(self, idle_c: float) -> None:
-        """No ramp, set point ``idle_c``, conditioning on (it brings the air back)."""
-        await self.set_temperature(idle_c, None)
+    async def safe_state(self) -> None:
+        """Output off first (conditioning stops), then no ramp; both tried, each read back,
+        the first failure raised."""
+        failure: ChamberError | None = None
+        for command, query, expected in (
+            (f"{ENABLE_OUTPUT} OFF", f"{ENABLE_OUTPUT}?", "OFF"),
+            (f"{LOOP}:RACTION OFF", f"{LOOP}:RACTION?", "OFF"),
+        ):
+            try:
+                await self._set(command, query, expected)
+            except ChamberError as error:
+                failure = failure or error
+        if failure is not None:
+            raise failure
 
     async def close(self) -> None:
         """Close the link."""

@@ -299,6 +299,9 @@ class Health(BaseModel):
     station: str
     table: dict[str, Any]
     imus: dict[str, Any]
+    chamber: dict[str, Any] | None = Field(
+        default=None, description="The chamber's link (None: the station has no chamber)."
+    )
     run_id: int | None
 
 

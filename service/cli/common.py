@@ -15,6 +15,7 @@ from rich.markup import escape
 from sqlalchemy.engine import make_url
 
 from turncal.drivers.can_bus import CanUrlError
+from turncal.drivers.chamber import ChamberError
 from turncal.drivers.imu import ImuError
 from turncal.drivers.link import LinkError
 from turncal.drivers.modbus_client import ModbusError
@@ -71,7 +72,7 @@ ERROR_CODES: tuple[tuple[tuple[type[Exception], ...], int], ...] = (
         USAGE,
     ),
     ((SolverError,), FAILED),
-    ((RunError, ImuError, TurntableError, LinkError, ModbusError, OSError), FAULT),
+    ((RunError, ImuError, TurntableError, ChamberError, LinkError, ModbusError, OSError), FAULT),
 )
 KNOWN_ERRORS = tuple(kind for kinds, _ in ERROR_CODES for kind in kinds)
 

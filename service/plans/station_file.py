@@ -182,14 +182,47 @@ class FoldersConfig(_Strict):
     parts: list[str] = Field(default_factory=list)
 
 
+class ChamberConfig(_Strict):
+    """The temperature chamber around the table (``[chamber]``): its controller's driver and
+    URL (``socket://HOST:5025`` for a Watlow F4T), and what a run watches. Every
+    ``poll_interval_s`` (host s) a run reads it; the run stops safely (table stopped,
+    chamber conditioning off) when its sensor input is in error, its air leaves
+    [``min_c``, ``max_c``] (degC), or its link stays down longer than ``link_grace_s``."""
+
+    driver: Literal["watlow-f4t"] = "watlow-f4t"
+    url: str = Field(min_length=1)
+    timeout_s: float = Field(default=2.0, gt=0.0, le=60.0)
+    poll_interval_s: float = Field(default=2.0, gt=0.0, le=60.0)
+    link_grace_s: float = Field(default=30.0, ge=0.0, le=600.0)
+    min_c: float = Field(default=-45.0, ge=-100.0, le=200.0)
+    max_c: float = Field(default=90.0, ge=-100.0, le=200.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> ChamberConfig:
+        if self.min_c >= self.max_c:
+            raise ValueError(f"min_c ({self.min_c}) must be below max_c ({self.max_c})")
+        return self
+
+
+class SimChamberConfig(_Strict):
+    """The simulated chamber (``[sim.chamber]``; ``drivers/sim/thermal.py``): degC and sim s."""
+
+    ambient_c: float = Field(default=23.0, ge=-40.0, le=60.0)
+    air_tau_s: float = Field(default=120.0, gt=0.0, le=100_000.0)
+    unit_tau_s: float = Field(default=600.0, gt=0.0, le=100_000.0)
+    self_heating_c: float = Field(default=3.0, ge=0.0, le=50.0)
+
+
 class SimConfig(_Strict):
     """Settings of the simulated bench (used when a driver or format is ``sim``, and by
     ``turncal sim``). ``noise``: "white" (white noise and a bias random walk) or
-    "mems" (also bias instability and output quantisation, drivers/sim/noise.py)."""
+    "mems" (also bias instability and output quantisation, drivers/sim/noise.py).
+    ``chamber``: a simulated chamber around the table, served by ``turncal sim``."""
 
     speed: float = Field(default=100.0, gt=0.0, le=10000.0)
     seed: int = 1
     noise: Literal["white", "mems"] = "white"
+    chamber: SimChamberConfig | None = None
 
 
 class ServiceConfig(_Strict):
@@ -241,6 +274,7 @@ class StationConfig(_Strict):
     sim: SimConfig = SimConfig()
     service: ServiceConfig = ServiceConfig()
     webhook: list[WebhookConfig] = Field(default_factory=list)
+    chamber: ChamberConfig | None = None
 
     @model_validator(mode="after")
     def _unique_slots(self) -> StationConfig:

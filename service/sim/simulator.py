@@ -73,6 +73,10 @@ def _plan(station: StationConfig) -> _Plan:
         if slot_host != host:
             raise StationConfigError(f"slot {slot.id}: the simulator serves one host, {host}")
         plan.formats[slot.id] = "vectornav" if slot.format == "vectornav" else "xsens"
+    if station.chamber is not None and station.sim.chamber is not None:
+        chamber_host, plan.ports["chamber"] = _port(station.chamber.url, "chamber.url")
+        if chamber_host != host:
+            raise StationConfigError(f"chamber: the simulator serves one host, {host}")
     return plan
 
 
@@ -175,6 +179,7 @@ async def serve_simulator(
                     **{str(slot): "can-dbc+" + buses["can_imu"] for slot in plan.can_nodes},
                 },
                 "serials": {str(slot): serial for slot, serial in serials.items()},
+                "chamber": urls.get("chamber"),
                 "speed": station.sim.speed,
             }
         )

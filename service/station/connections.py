@@ -14,6 +14,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
+from turncal.drivers.chamber import Chamber
+from turncal.drivers.chamber.watlow_f4t import WatlowF4t
 from turncal.drivers.imu import Imu
 from turncal.drivers.imu.can_compensation import can_imu_unit
 from turncal.drivers.imu.vectornav import VectorNavImu
@@ -25,6 +27,7 @@ from turncal.drivers.turntable.acl import AclTurntable
 from turncal.drivers.turntable.canopen402 import Cia402Turntable
 from turncal.drivers.turntable.modbus_az import AzDrive, AzModbusTurntable
 from turncal.service.plans.station_file import (
+    ChamberConfig,
     SerialLine,
     StationConfig,
     TurntableConfig,
@@ -118,12 +121,14 @@ def _turntable(config: TurntableConfig) -> Turntable:
 class StationDrivers:
     """The table and the IMUs of the requested slots, not yet connected.
 
-    ``bench`` is the in-process simulated bench when any part is ``sim``.
+    ``bench`` is the in-process simulated bench when any part is ``sim``;
+    ``chamber`` the station's temperature chamber, when it has one.
     """
 
     turntable: Turntable
     imus: dict[int, Imu]
     bench: SimBench | None
+    chamber: Chamber | None = None
 
 
 def build_drivers(station: StationConfig, serials: Mapping[int, str]) -> StationDrivers:
@@ -158,4 +163,10 @@ def build_drivers(station: StationConfig, serials: Mapping[int, str]) -> Station
             raise DriverConfigError(
                 f"slot {slot_id}: IMU format {slot.format!r} is not available yet"
             )
-    return StationDrivers(table, imus, bench)
+    chamber = None if station.chamber is None else _chamber(station.chamber)
+    return StationDrivers(table, imus, bench, chamber)
+
+
+def _chamber(config: ChamberConfig) -> Chamber:
+    """The driver the station's ``[chamber]`` names."""
+    return WatlowF4t(config.url, config.timeout_s)

@@ -23,6 +23,7 @@ from typing import Any
 
 from prometheus_client import CollectorRegistry
 
+from turncal.drivers.chamber import Chamber, ChamberError
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.records import WindowRecord
@@ -99,6 +100,7 @@ class RunEngine:
         self._live: LiveRun | None = None
         self._start_lock = asyncio.Lock()
         self._imu_health: dict[int, dict[str, Any]] = {}
+        self._chamber_health: dict[str, Any] | None = None  # None: no chamber, or not yet
         self._steps_of_plan: dict[tuple[tuple[str, ...], tuple[ProfileRef, ...]], int | None] = {}
         """Steps of a plan by its profiles' names and hashes (None: they changed since)."""
         hook_metrics = WebhookMetrics(self.registry)
@@ -130,6 +132,14 @@ class RunEngine:
                 self._note_link(slot, None)
             except (ImuError, OSError, TimeoutError) as error:
                 self._note_link(slot, _text(error))
+        chamber = self.drivers.chamber
+        if chamber is not None:
+            try:
+                async with asyncio.timeout(self.station.turntable.timeout_s * 5):
+                    await chamber.connect()
+                self._chamber_health = {"connected": True, "error": None}
+            except (ChamberError, OSError, TimeoutError) as error:
+                self._chamber_health = {"connected": False, "error": _text(error)}
         self.table.start_monitor()
         self._webhook_tasks = [hook.start() for hook in self.webhooks]
         return interrupted
@@ -148,7 +158,12 @@ class RunEngine:
             task.cancel()
         await asyncio.gather(*self._webhook_tasks, return_exceptions=True)
         timeout_s = self.station.turntable.timeout_s
-        links: list[Imu | Turntable] = [*self.drivers.imus.values(), self.drivers.turntable]
+        links: list[Imu | Turntable | Chamber] = [
+            *self.drivers.imus.values(),
+            self.drivers.turntable,
+        ]
+        if self.drivers.chamber is not None:
+            links.append(self.drivers.chamber)
         for link in links:
             with contextlib.suppress(Exception):
                 async with asyncio.timeout(timeout_s):
@@ -353,12 +368,15 @@ class RunEngine:
         """Whether the table and the IMU links answered at their last check."""
         table = self.table.state()
         imus = {str(slot): state for slot, state in sorted(self._imu_health.items())}
+        chamber = self._chamber_health
         healthy = table["connected"] and all(state["connected"] for state in imus.values())
+        healthy = healthy and (chamber is None or chamber["connected"])
         live = self._live
         return {
             "status": "ok" if healthy else "degraded",
             "table": {"connected": table["connected"], "error": table["error"]},
             "imus": imus,
+            "chamber": chamber,
             "run_id": None if live is None else live.run_id,
         }
 

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from turncal.drivers.chamber import Chamber
 from turncal.drivers.imu import Imu, ImuError
 from turncal.drivers.turntable import Turntable
 from turncal.service.calibration.calibrate import calibration_record
@@ -29,6 +30,7 @@ from turncal.service.plans.station_file import (
     parse_station,
     slot_kinematics,
 )
+from turncal.service.station.chamber_watch import ChamberWatch
 from turncal.service.station.connections import StationDrivers
 from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.recorder import RunRecorder
@@ -151,8 +153,10 @@ async def run_on_links(
     store, drivers = context.store, context.drivers
     recorder = RunRecorder(store, run_id)
     live = [s.slot for s in store.run(run_id).slots if s.status != "failed"]
-    links: list[Imu | Turntable] = [drivers.turntable]
+    links: list[Imu | Turntable | Chamber] = [drivers.turntable]
     links += [drivers.imus[slot] for slot in live if slot in drivers.imus]
+    if drivers.chamber is not None:
+        links.append(drivers.chamber)
     try:
         try:
             for link in links:
@@ -203,6 +207,10 @@ async def carry_out_run(
     if station.store.keep_raw and context.raw_dir is not None:
         raw = RawWriter(context.raw_dir / f"run-{run_id}.raw")  # a resumed run appends
     neutral: dict[int, Found] = {}
+    chamber, chamber_config = context.drivers.chamber, station.chamber
+    watch = None
+    if chamber is not None and chamber_config is not None:
+        watch = ChamberWatch(chamber, chamber_config)
     try:
         setups = await _ready_slots(context, run, requests, recorder, hooks, neutral, verify)
         if not setups:
@@ -221,6 +229,7 @@ async def carry_out_run(
             raw=raw,
             hooks=hooks,
             control=control,
+            chamber=watch,
         )
         if control.abort.is_set():  # asked while the run was still queued
             raise RunAborted("aborted by request")
@@ -248,6 +257,8 @@ async def carry_out_run(
             store.set_run_raw(run_id, str(raw.path), raw.close())
         timeout_s = station.turntable.timeout_s * 5
         await restore_units(store, context.drivers.imus, timeout_s, run, neutral, recorder)
+        if watch is not None and watch.readings:
+            recorder.event("chamber", watch.summary())
     slots = [s.slot for s in sequencer.slots]
     if verify:
         result.verifications = await verify_slots(store, run_id, slots, recorder)
@@ -425,7 +436,7 @@ def _solve_slot(
     return record if limits is None else limits.judge(record)
 
 
-async def close_links(links: Iterable[Imu | Turntable], timeout_s: float) -> None:
+async def close_links(links: Iterable[Imu | Turntable | Chamber], timeout_s: float) -> None:
     """Close every link after a run, whatever happened; a device that hangs is left behind."""
     for link in links:
         with contextlib.suppress(Exception):

@@ -34,6 +34,7 @@ from turncal.service.calibration.records import WindowRecord
 from turncal.service.calibration.windows import WindowHeader, WindowQualityError
 from turncal.service.plans.acceptance import CheckedPlan
 from turncal.service.plans.profiles import StaticStep, Step
+from turncal.service.station.chamber_watch import ChamberWatch
 from turncal.service.station.imu_readers import ImuReaders
 from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.recovery import TRANSIENT_TABLE_FAULTS, reconnect_table
@@ -81,8 +82,10 @@ class Sequencer:
         raw: RawWriter | None = None,
         hooks: RunHooks | None = None,
         control: RunControl | None = None,
+        chamber: ChamberWatch | None = None,
     ) -> None:
         self.table = table
+        self.chamber = chamber
         self.slots = list(slots)
         self.store = store
         self.run_id = run_id
@@ -139,6 +142,8 @@ class Sequencer:
             raise RunAborted("aborted by request")
         if self.readers.error is not None:
             raise self.readers.error
+        if self.chamber is not None and self.chamber.error is not None:
+            raise self.chamber.error
         for setup in [s for s in self.slots if s.slot in self.readers.failed]:
             reason = f"slot {setup.slot}: {self.readers.failed[setup.slot]}"
             if len(self.slots) == 1:
@@ -268,6 +273,8 @@ class Sequencer:
         total = plan.steps
         self._sequence = skip_steps
         try:
+            if self.chamber is not None:  # a chamber in fault refuses the run before it moves
+                await self.chamber.start()
             await self.table.close_interlock()
             await self.readers.start()
             number = 0
@@ -284,12 +291,22 @@ class Sequencer:
             await self._wait_motion(self.timeouts.motion_margin_s)
         finally:
             await self.readers.stop()
+            if self.chamber is not None:
+                await self.chamber.stop()
             await self._safe_stop()
 
     async def _safe_stop(self) -> None:
-        """Stop the table, then the IMU streams (whatever an IMU link does)."""
+        """Stop the table, then the IMU streams (whatever an IMU link does); a chamber in
+        fault stops conditioning."""
         try:
             await self._stop_table()
+            watch = self.chamber
+            if watch is not None and watch.error is not None:
+                problem = await watch.safe_state()
+                if problem is not None:
+                    self.safe_stop_failure = "; ".join(
+                        p for p in (self.safe_stop_failure, problem) if p
+                    )
         finally:
             for setup in self.slots:
                 with contextlib.suppress(Exception):  # the table is what must stop

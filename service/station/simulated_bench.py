@@ -11,6 +11,7 @@ import numpy as np
 
 from turncal.drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
 from turncal.drivers.sim.noise import NOISE_PRESETS
+from turncal.drivers.sim.thermal import ThermalConstants
 from turncal.drivers.sim.truth import UnitTruth
 from turncal.service.calibration.calibrate import TRIADS, triad_rows
 from turncal.service.calibration.kinematics import mounting_matrix
@@ -32,6 +33,7 @@ def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
         AxisLimits(a.rate_max_deg_s, a.accel_max_deg_s2, a.position_min_deg, a.position_max_deg)
         for a in table.limits.axes()
     ]
+    chamber = station.sim.chamber
     truths = {}
     for slot, serial in serials.items():
         config = station.slot_by_id(slot)
@@ -54,6 +56,7 @@ def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
         speed=station.sim.speed,
         rate_hz={slot: station.slot_by_id(slot).rate_hz for slot in serials},
         seed=station.sim.seed,
+        chamber=None if chamber is None else ThermalConstants(**chamber.model_dump()),
     )
 
 

@@ -23,7 +23,8 @@ ALLOWED = {
     "sim": {"calibration", "plans", "store", "station"},
     "api": {"calibration", "plans", "store", "station", "reports"},
     "cli": {"calibration", "plans", "store", "station", "reports", "sim", "api", "serve"},
-    "serve": {"calibration", "plans", "store", "station", "reports", "sim", "api"},
+    "serve": {"calibration", "plans", "store", "station", "reports", "sim", "api", "log_lines"},
+    "log_lines": set(),
 }
 
 

@@ -1,9 +1,10 @@
 """A client of the turncal station service for line programs (MES, tray handlers).
 
 ``TurncalClient(url, key)`` starts runs, follows their events through lost
-connections, lists runs and units page by page, and fetches calibrations and
-exports; refusals are the exceptions of ``turncal.client.errors``. It needs
-only httpx and imports nothing of the service.
+connections, lists runs and units page by page, fetches calibrations and
+exports, and writes approved calibrations into units; refusals are the
+exceptions of ``turncal.client.errors``. It needs only httpx and imports
+nothing of the service.
 """
 
 from turncal.client.errors import (
@@ -16,7 +17,16 @@ from turncal.client.errors import (
     TurncalError,
     Unauthorized,
 )
-from turncal.client.results import Calibration, Event, Parameter, Run, Slot, Unit, Verdict
+from turncal.client.results import (
+    Calibration,
+    Event,
+    Parameter,
+    Run,
+    Slot,
+    Unit,
+    Verdict,
+    WriteReport,
+)
 from turncal.client.session import TurncalClient
 
 __all__ = [
@@ -36,4 +46,5 @@ __all__ = [
     "Unauthorized",
     "Unit",
     "Verdict",
+    "WriteReport",
 ]

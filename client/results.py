@@ -141,6 +141,29 @@ class Unit:
 
 
 @dataclass(frozen=True)
+class WriteReport:
+    """A calibration written into a unit: the version, the 12 register values written per
+    triad ("accel", "gyro"; C00..C22, B0..B2), those replaced, and the read-back's largest
+    relative difference."""
+
+    serial: str
+    version: int
+    written: dict[str, list[float]]
+    previous: dict[str, list[float]]
+    readback_difference: float
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> WriteReport:
+        return cls(
+            serial=data["serial"],
+            version=data["version"],
+            written=data["written"],
+            previous=data["previous"],
+            readback_difference=data["readback_difference"],
+        )
+
+
+@dataclass(frozen=True)
 class Event:
     """One Server-Sent Event: its name (state, slot, window, progress, calibration), its
     data and, for journaled events, its id."""

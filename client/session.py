@@ -17,7 +17,7 @@ import httpx
 
 from turncal.client.errors import error_for
 from turncal.client.events import follow_events
-from turncal.client.results import Calibration, Event, Run, Unit
+from turncal.client.results import Calibration, Event, Run, Unit, WriteReport
 
 NEXT = re.compile(r'<([^>]+)>;\s*rel="next"')
 
@@ -86,9 +86,12 @@ class TurncalClient:
         profiles: list[str],
         mode: str | None = None,
         idempotency_key: str | None = None,
+        verify: bool = False,
     ) -> Run:
         """Start a run of the units ``serials`` (slot -> serial). A retry with the same
-        ``idempotency_key`` (default: a new one) returns the same run."""
+        ``idempotency_key`` (default: a new one) returns the same run. ``verify``: check
+        the calibrations written into the units (K = I, b = 0; profile "verify") instead
+        of calibrating them: each unit's check is its run's ``verification`` event."""
         body: dict[str, Any] = {
             "slots": [{"slot": slot, "serial": serial} for slot, serial in sorted(serials.items())],
             "lot": lot,
@@ -97,6 +100,8 @@ class TurncalClient:
         }
         if mode is not None:
             body["mode"] = mode
+        if verify:
+            body["verify"] = True
         key = idempotency_key or str(uuid.uuid4())
         response = self._http.post("/api/v1/runs", json=body, headers={"Idempotency-Key": key})
         return Run.from_json(self._answer(response).json())
@@ -142,6 +147,16 @@ class TurncalClient:
         path = f"/api/v1/units/{_segment(serial)}/calibrations/{version}/export"
         response = self._http.get(path, params={"format": export_format})
         return self._answer(response).content
+
+    def write_compensation(self, serial: str, slot: int, version: int | None = None) -> WriteReport:
+        """Write an approved version (None: the active one) into the unit in ``slot``, saved
+        and read back (refused, as a TurncalError, when it is not approved, another unit is
+        in the slot or the unit takes no user calibration)."""
+        body: dict[str, Any] = {"slot": slot}
+        if version is not None:
+            body["version"] = version
+        path = f"/api/v1/units/{_segment(serial)}/compensation"
+        return WriteReport.from_json(self._answer(self._http.post(path, json=body)).json())
 
 
 def _segment(text: str) -> str:

@@ -19,6 +19,7 @@ from tests.support.service import (
     running_service,
     start_body,
 )
+from turncal.client import TurncalClient
 from turncal.service.serve import SIM_SERIALS, simulated_bench
 
 pytestmark = pytest.mark.system  # whole calibrations, processes or the browser
@@ -53,13 +54,15 @@ def test_an_approved_calibration_is_written_over_http_and_verified(own_live: Liv
                 f"/api/v1/units/{VECTORNAV}/calibrations/{version}/approve", json={}
             )
             assert approved.status_code == 200, approved.text
-        written = station.post(path, json={"slot": 2})
-        assert written.status_code == 200, written.text
-        report = written.json()
-        assert report["version"] == version and report["saved"] is True
-        assert report["readback_difference"] < 1e-6
-        body = start_body({2: VECTORNAV}, lot="L-WRITE") | {"profiles": ["verify"], "verify": True}
-        verified = run_to_end(station, body)
+    with TurncalClient(own_live.url, own_live.keys["station"]) as line:  # as a line program
+        report = line.write_compensation(VECTORNAV, slot=2)
+        assert report.version == version and report.readback_difference < 1e-6
+        assert set(report.written) == {"accel", "gyro"} and len(report.written["gyro"]) == 12
+        started = line.start_run({2: VECTORNAV}, "L-WRITE", "SIM-IMU", ["verify"], verify=True)
+        checks = [e.data for e in line.events(started.id) if e.name == "verification"]
+        assert len(checks) == 1 and checks[0]["passed"], checks
+    with own_live.client("station") as station:
+        verified = station.get(f"/api/v1/runs/{started.id}").json()
     assert verified["status"] == "completed", verified
     assert [s["status"] for s in verified["slots"]] == ["completed"], verified
     (check,) = [

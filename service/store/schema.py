@@ -140,6 +140,7 @@ calibrations = Table(
     Column("solver_mode", String),
     Column("lever_arm_error", JSON),
     UniqueConstraint("serial", "version"),
+    Index("ix_calibrations_run", "run_id"),
     sqlite_autoincrement=True,
 )
 

@@ -142,9 +142,19 @@ class Store(
         newest was revoked, as the lot report counts it) and ``approval`` (of the
         active version).
         """
+        conditions: list[ColumnElement[bool]] = []
+        if lot is not None:
+            lots = [lot] if isinstance(lot, str) else list(lot)
+            conditions.append(units.c.lot.in_(lots))
+        if part is not None:
+            conditions.append(units.c.part == part)
+        if after is not None:
+            conditions.append(units.c.serial > after)
+        chosen = select(units.c.serial).where(*conditions).order_by(units.c.serial).limit(limit)
         active, latest = calibrations.alias("active"), calibrations.alias("latest")
-        newest = (
+        newest = (  # of the units listed only: a page does not scan every version
             select(calibrations.c.serial, func.max(calibrations.c.version).label("version"))
+            .where(calibrations.c.serial.in_(chosen))
             .group_by(calibrations.c.serial)
             .subquery()
         )
@@ -172,15 +182,6 @@ class Store(
             .join(units, units.c.serial == calibrations.c.serial)
             .order_by(calibration_reviews.c.id)
         )
-        conditions: list[ColumnElement[bool]] = []
-        if lot is not None:
-            lots = [lot] if isinstance(lot, str) else list(lot)
-            conditions.append(units.c.lot.in_(lots))
-        if part is not None:
-            conditions.append(units.c.part == part)
-        if after is not None:
-            conditions.append(units.c.serial > after)
-        chosen = select(units.c.serial).where(*conditions).order_by(units.c.serial).limit(limit)
         query = query.where(*conditions).limit(limit)
         reviews = reviews.where(units.c.serial.in_(chosen))  # the reviews of the units listed
         with self._read("summarise units") as conn:

@@ -189,5 +189,5 @@ def test_version_1_rows_survive_the_upgrades(tmp_path: Path) -> None:
         assert run.request is None and run.slots[0].status == "pending"
     engine = schema.create_store_engine(URL.create("sqlite", database=str(target)))
     with engine.connect() as conn:
-        assert current_version(conn) == SCHEMA_VERSION == 6
+        assert current_version(conn) == SCHEMA_VERSION == 7
     engine.dispose()

@@ -1,26 +1,30 @@
-"""Generalised least squares of one output axis, with the noise the data do not state.
+"""Generalised least squares of a triad's output axes, with the noise the data do not state.
 
-The rows of one output axis have the covariance
+The rows of each output axis have the covariance
 
     C = diag(white) + stated + extra
 
 ``white`` is each row's own variance (a window's standard error squared),
 ``stated`` the covariance of the bias instability the part's datasheet states
 (``noise_model.py``), and ``extra`` the Gauss-Markov wander the rows
-themselves ask for. For each correlation time tau of a grid (30 s, doubling,
-up to the rows' time span: a slower wander looks like the bias and its drift
-to the residuals), the variance ``v(tau) >= 0`` that maximises the restricted
-likelihood (REML, which does not count the fitted parameters as information
-about the noise) is found; the candidates, and "no wander", are then averaged
+themselves ask for, one for the triad's three axes (as a datasheet states one
+bias instability per triad). For each correlation time tau of a grid (30 s,
+doubling, up to the rows' time span: a slower wander looks like the bias and
+its drift to the residuals), the variance ``v(tau) >= 0`` that maximises the
+restricted likelihood of the three axes together (REML, which does not count
+the fitted parameters as information about the noise) is found; the
+candidates, and "no wander", are then averaged
 with weights proportional to their restricted likelihoods (a uniform prior over
 log tau). The average of Gauss-Markov covariances is itself a sum of
 Gauss-Markov terms, ``sum_k w_k v_k R(tau_k)``, so ``extra`` is a tuple of
 terms. Averaging, rather than keeping the likeliest tau, keeps a wander whose
-correlation time the rows cannot pin down in the bias's sigma. A unit noisier
-than its datasheet, or a part with none, so gets its wander from its own
-residuals; what REML cannot see (a wander slower than the run) only the stated
-term carries. The parameter covariance is ``(A^T C^-1 A)^-1``, scaled by
-``max(1, chi^2 / dof)`` of the whitened residuals. Pure numpy and scipy.
+correlation time the rows cannot pin down in the bias's sigma; pooling the
+axes keeps one axis whose wander happened to look like a constant (which its
+residuals cannot show) from getting "no wander". A unit noisier than its
+datasheet, or a part with none, so gets its wander from its own residuals; what
+REML cannot see (a wander slower than the run) only the stated term carries.
+The parameter covariance is ``(A^T C^-1 A)^-1``, scaled per axis by
+``max(1, chi^2 / dof)`` of its whitened residuals. Pure numpy and scipy.
 """
 
 from __future__ import annotations
@@ -97,20 +101,27 @@ def extra_taus(start_s: FloatArray, end_s: FloatArray) -> list[float]:
 def _extra_terms(
     design: FloatArray,
     observed: FloatArray,
-    base: FloatArray,
+    bases: list[FloatArray],
     start_s: FloatArray,
     end_s: FloatArray,
 ) -> tuple[BiasInstability, ...]:
-    """The wander added to ``base``: REML's variance per tau, averaged by likelihood."""
-    deviances = [_restricted_deviance(whiten(design, observed, base))]
+    """The wander added to each axis's ``bases`` (one covariance per column of
+    ``observed``): REML's variance per tau over the axes together, averaged by likelihood."""
+
+    def joint_deviance(added: FloatArray | float) -> float:
+        return sum(
+            _restricted_deviance(whiten(design, observed[:, axis], base + added))
+            for axis, base in enumerate(bases)
+        )
+
+    deviances = [joint_deviance(0.0)]
     candidates = [BiasInstability(0.0, SHORTEST_TAU_S)]
-    scale = float(np.median(np.diag(base)))
+    scale = float(np.median([np.diag(base) for base in bases]))
     for tau in extra_taus(start_s, end_s):
         shape = gauss_markov_covariance(BiasInstability(1.0, tau), start_s, end_s)
 
         def deviance(log_variance: float, shape: FloatArray = shape) -> float:
-            covariance = base + np.exp(log_variance) * shape
-            return _restricted_deviance(whiten(design, observed, covariance))
+            return joint_deviance(np.exp(log_variance) * shape)
 
         low, high = np.log(scale) - 12.0, np.log(scale) + 8.0
         found = minimize_scalar(
@@ -127,25 +138,39 @@ def _extra_terms(
     )
 
 
-def fit_axis(
+def fit_axes(
     design: FloatArray,
     observed: FloatArray,
     white_variance: FloatArray,
     stated: FloatArray | None = None,
     span_s: tuple[FloatArray, FloatArray] | None = None,
-) -> AxisFit:
-    """Fit ``observed = design @ x`` for one axis under ``diag(white_variance) + stated``.
+) -> list[AxisFit]:
+    """Fit ``observed[:, axis] = design @ x`` for each axis (column) of a triad under
+    ``diag(white_variance[:, axis]) + stated`` (``observed`` and ``white_variance`` (n, k)).
 
     ``span_s`` (the rows' start and end times on one clock, s) lets REML add the
-    wander the residuals ask for; None keeps the stated covariance.
+    wander the residuals of the axes ask for; None keeps the stated covariance.
     """
-    n, width = design.shape
-    base = np.diag(white_variance) if stated is None else np.diag(white_variance) + stated
-    covariance = base
+    bases = [
+        np.diag(column) if stated is None else np.diag(column) + stated
+        for column in white_variance.T
+    ]
     extra: tuple[BiasInstability, ...] = ()
+    added: FloatArray | float = 0.0
     if span_s is not None:
-        extra = _extra_terms(design, observed, base, *span_s)
-        covariance = base + instability_covariance(extra, *span_s)
+        extra = _extra_terms(design, observed, bases, *span_s)
+        added = instability_covariance(extra, *span_s)
+    return [_fit(design, observed[:, axis], base + added, extra) for axis, base in enumerate(bases)]
+
+
+def _fit(
+    design: FloatArray,
+    observed: FloatArray,
+    covariance: FloatArray,
+    extra: tuple[BiasInstability, ...],
+) -> AxisFit:
+    """Generalised least squares of one axis under ``covariance``."""
+    n, width = design.shape
     whitened = whiten(design, observed, covariance)
     estimate = np.asarray(np.linalg.lstsq(whitened.design, whitened.observed, rcond=None)[0], float)
     residual = whitened.observed - whitened.design @ estimate

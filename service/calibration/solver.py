@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 
-from turncal.service.calibration.gls import fit_axis
+from turncal.service.calibration.gls import fit_axes
 from turncal.service.calibration.noise_model import BiasInstability
 
 FloatArray = NDArray[np.float64]
@@ -161,14 +161,15 @@ def solve_triad(
     sigma = np.empty((width, 3))
     variance_factor = np.empty(3)
     extra: list[tuple[BiasInstability, ...]] = []
+    fits = None if standard_error is None else fit_axes(A, measured, errors**2, stated, span_s)
     for axis in range(3):
-        if standard_error is None:  # equal weights, the scatter alone sets the sigmas
+        if fits is None:  # equal weights, the scatter alone sets the sigmas
             X[:, axis] = np.linalg.lstsq(A, measured[:, axis], rcond=None)[0]
             residual = measured[:, axis] - A @ X[:, axis]
             variance_factor[axis] = float(residual @ residual) / (n - width)
             covariance = parameter_covariance(A, np.ones(n)) * variance_factor[axis]
         else:
-            fit = fit_axis(A, measured[:, axis], errors[:, axis] ** 2, stated, span_s)
+            fit = fits[axis]
             X[:, axis], covariance = fit.estimate, fit.covariance
             variance_factor[axis] = fit.variance_factor
             extra.append(fit.extra)

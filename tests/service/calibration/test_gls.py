@@ -2,7 +2,8 @@
 
 The noise of each window mean is simulated here on its own (a Gauss-Markov
 process on a 0.5 s grid, averaged over the window), not through noise_model's
-closed form, over the accelerometer rows of the shipped plans' kinematics.
+closed form, over the accelerometer rows of the shipped plans' kinematics, on
+the three axes of each simulated unit (each its own wander, of the same terms).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from turncal.service.calibration.gls import fit_axis
+from turncal.service.calibration.gls import fit_axes
 from turncal.service.calibration.noise_model import BiasInstability, instability_covariance
 from turncal.service.calibration.solver import design_matrix
 from turncal.service.plans.design import planned_rows
@@ -23,7 +24,8 @@ from turncal.service.plans.station_file import default_sim_station
 G = 9.80665
 UG = 1e-6 * G
 WHITE_UG_RTHZ = 100.0
-UNITS = 150
+UNITS = 50
+"""Units per case; each gives three axes."""
 
 
 @cache
@@ -59,7 +61,7 @@ def normalised_errors(
     seed: int,
     correlated: bool = True,
 ) -> np.ndarray:
-    """(estimate - true) / sigma of bias and K of one axis, for UNITS simulated units.
+    """(estimate - true) / sigma of bias and the axis's row of K, per axis of UNITS units.
 
     ``correlated`` False solves as weighted least squares of independent windows.
     """
@@ -69,13 +71,15 @@ def normalised_errors(
     covariance = instability_covariance(stated, start, end) if stated else None
     rng = np.random.default_rng(seed)
     errors = []
+    white_variance = np.repeat(white[:, None] ** 2, 3, axis=1)
     for _ in range(UNITS):
-        true = rng.normal(0.0, 1e-2, design.shape[1])
-        observed = design @ true + white * rng.standard_normal(len(start))
-        observed += wander(rng, truth, start, end)
+        true = rng.normal(0.0, 1e-2, (design.shape[1], 3))
+        observed = design @ true + white[:, None] * rng.standard_normal((len(start), 3))
+        observed += np.stack([wander(rng, truth, start, end) for _ in range(3)], axis=1)
         span = (start, end) if correlated else None
-        fit = fit_axis(design, observed, white**2, covariance, span)
-        errors.append((fit.estimate - true) / np.sqrt(np.diag(fit.covariance)))
+        fits = fit_axes(design, observed, white_variance, covariance, span)
+        for axis, fit in enumerate(fits):
+            errors.append((fit.estimate - true[:, axis]) / np.sqrt(np.diag(fit.covariance)))
     chosen = [0, -3, -2, -1]  # bias and the axis's row of K (the drift is not reported)
     result: np.ndarray = np.array(errors)[:, chosen]
     return result
@@ -102,6 +106,17 @@ def test_without_a_stated_instability_the_residuals_keep_every_sigma_honest(name
     errors = normalised_errors(name, MEMS, [], seed=3)
     assert 0.7 < errors.std() < 1.3, errors.std(axis=0)
     assert np.all(errors.std(axis=0) < 1.3), errors.std(axis=0)
+    assert np.abs(errors).max() < 5.0
+
+
+def test_a_wander_one_axis_can_hide_is_found_by_the_triad() -> None:
+    """At a third of accel-24's span a wander often looks like a constant to one axis's
+    residuals (each axis fitted alone, as before 2026-12-18, 210 axes: bias std 2.2,
+    worst 15.5); the three axes' residuals together keep the bias honest."""
+    slow = [BiasInstability(30 * UG, 300.0)]
+    errors = normalised_errors("accel-24", slow, [], seed=6)
+    assert 0.7 < errors.std() < 1.3, errors.std(axis=0)
+    assert errors[:, 0].std() < 1.5, errors.std(axis=0)
     assert np.abs(errors).max() < 5.0
 
 

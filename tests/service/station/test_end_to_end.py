@@ -35,17 +35,15 @@ def test_two_slots_recover_truth_within_4_sigma(store: Store) -> None:
     assert store.run(result.run_id).status == "completed"
 
 
-def assert_honest(errors: dict[str, list[np.ndarray]], worst_bound: float | None = 5.0) -> None:
-    """Per mode: normalised errors with spread 0.7..1.4 and none beyond ``worst_bound``
-    (None: the worst is printed, not judged) (printed: ``pytest -rP`` shows
-    validation.md's figures)."""
+def assert_honest(errors: dict[str, list[np.ndarray]]) -> None:
+    """Per mode: normalised errors with spread 0.7..1.4 and none beyond 5 (printed:
+    ``pytest -rP`` shows validation.md's figures)."""
     for mode, per_run in errors.items():
         values = np.concatenate(per_run)
         summary = f"{mode} mode: std {values.std():.2f}, worst {np.max(np.abs(values)):.2f}"
         print(summary)
         assert 0.7 < values.std() < 1.4, summary
-        if worst_bound is not None:
-            assert np.max(np.abs(values)) < worst_bound, summary
+        assert np.max(np.abs(values)) < 5.0, summary
 
 
 def print_K_sigmas(results: dict[str, list[RunResult]]) -> None:
@@ -103,11 +101,9 @@ def test_reported_sigmas_are_honest_over_20_units(store: Store) -> None:
 @pytest.mark.parametrize("part", ["SIM-IMU-MEMS", ""], ids=["stated", "reml-only"])
 def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store, part: str) -> None:
     """A wandering bias ([sim] noise = "mems"), stated by the part or found by REML in the
-    units' own residuals alone: spread 0.7..1.4 in either mode, and with the noise
-    stated none beyond 5 (tests/service/calibration/test_gls.py shows independent
-    windows are not). REML alone is NOT always honest here (a fresh clone's run,
-    2026-12-17: windows mode worst 7.25; validation.md, "Correlated noise"): its worst
-    is printed, not judged, until issue 14's noise model is fixed."""
+    units' own residuals alone (the three axes of a triad together): spread 0.7..1.4
+    in either mode and none beyond 5 (tests/service/calibration/test_gls.py shows
+    independent windows are not)."""
     errors: dict[str, list[np.ndarray]] = {"windows": [], "samples": []}
     results: dict[str, list[RunResult]] = {"windows": [], "samples": []}
     for run in range(10):
@@ -123,7 +119,7 @@ def test_sigmas_stay_honest_under_mems_noise_over_20_units(store: Store, part: s
         results["windows"].append(result)
         results["samples"].append(samples)
     print_K_sigmas(results)
-    assert_honest(errors, worst_bound=5.0 if part else None)
+    assert_honest(errors)
 
 
 def test_the_rapid_plan_is_honest_and_keeps_its_predicted_sigmas(store: Store) -> None:

@@ -15,9 +15,10 @@ Frames: local ENU; body = inner-gimbal frame; IMU axes = body rotated by the
 slot's mounting ``R_mount`` (IMU axes to body). SI units throughout: m/s^2,
 rad/s, s, degC; gimbal angles from the table are in degrees.
 
-Sensor model per triad: ``y = Q(K x + b(t) + noise)`` with ``K = I + M`` (row =
-output axis, column = input axis), ``b(t)`` = initial bias + random walk +
-temperature coefficient x (T - mean T), noise = white + bias instability
+Sensor model per triad: ``y = Q(K(T) x + b(t, T) + noise)`` with ``K = I + M``
+(row = output axis, column = input axis), ``b`` = initial bias + random walk,
+both plus their change with the unit's own temperature T (polynomials with an
+optional hysteresis, ``thermal_truth.py``), noise = white + bias instability
 (Gauss-Markov terms, ``noise.py``), and Q the output quantisation.
 """
 
@@ -31,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from turncal.drivers.sim.noise import GaussMarkov, GaussMarkovState, quantised
+from turncal.drivers.sim.thermal_truth import HysteresisPlay, ThermalTruth
 
 FloatArray = NDArray[np.float64]
 
@@ -206,8 +208,9 @@ def _vector(value: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
 class ImuTruth:
     """The true parameters of one simulated IMU (SI units, IMU axes).
 
-    Biases are initial values at the mean temperature; the bias random walk
-    and the temperature drift move them during a run. Clock: the IMU's sample
+    Biases and K are the values at ``thermal.reference_c`` (by default the mean
+    temperature ``temperature_c``); the bias random walk and the temperature move
+    them during a run. Clock: the IMU's sample
     clock reads ``t * (1 + drift_ppm 1e-6) + offset`` at true time t. The
     output at a sample instant reflects the inputs ``group_delay_s`` earlier.
     The bias instability terms are zero-mean noise about the bias; outputs are
@@ -226,8 +229,11 @@ class ImuTruth:
     temperature_c: float = 35.0
     temperature_drift_c: float = 0.05
     temperature_period_s: float = 600.0
-    accel_bias_tempco: FloatArray = field(default_factory=lambda: np.full(3, 1.0e-5))
-    gyro_bias_tempco: FloatArray = field(default_factory=lambda: np.full(3, 1.0e-6))
+    thermal: ThermalTruth = field(
+        default_factory=lambda: ThermalTruth.linear_bias(
+            35.0, np.full(3, 1.0e-5), np.full(3, 1.0e-6)
+        )
+    )
     group_delay_s: float = 1.0e-3
     clock_offset_s: float = 0.0
     clock_drift_ppm: float = 0.0
@@ -244,8 +250,6 @@ class ImuTruth:
             "accel_K": (3, 3),
             "gyro_bias": (3,),
             "gyro_K": (3, 3),
-            "accel_bias_tempco": (3,),
-            "gyro_bias_tempco": (3,),
             "mounting": (3, 3),
             "lever_arm_m": (3,),
         }
@@ -303,17 +307,22 @@ class ImuTruth:
         return temperature
 
 
-def parameter_truth(truth: ImuTruth) -> dict[str, float]:
+def parameter_truth(truth: ImuTruth, temperature_c: float | None = None) -> dict[str, float]:
     """The 24 true parameters by name ("accel.b.x" ... "gyro.K.zz"; b in m/s^2, rad/s).
 
-    Biases are the initial values: with a bias walk and a temperature drift the
-    effective bias of a run (its mean) differs from them by a small amount.
+    At ``temperature_c`` (the unit's effective temperature, degC), or at the
+    thermal model's reference (None). Biases are the initial values: with a bias
+    walk and a temperature drift the effective bias of a run (its mean) differs
+    from them by a small amount.
     """
     names = "xyz"
     params: dict[str, float] = {}
+    at = np.array([truth.thermal.reference_c if temperature_c is None else temperature_c])
+    accel_bias_change, gyro_bias_change = truth.thermal.bias_change(at)
+    accel_K_change, gyro_K_change = truth.thermal.K_change(at)
     for triad, bias, K in (
-        ("accel", truth.accel_bias, truth.accel_K),
-        ("gyro", truth.gyro_bias, truth.gyro_K),
+        ("accel", truth.accel_bias + accel_bias_change[0], truth.accel_K + accel_K_change[0]),
+        ("gyro", truth.gyro_bias + gyro_bias_change[0], truth.gyro_K + gyro_K_change[0]),
     ):
         for i, axis in enumerate(names):
             params[f"{triad}.b.{axis}"] = float(bias[i])
@@ -355,6 +364,7 @@ class ImuSimulator:
         self._gyro_walk = np.zeros(3)
         self._accel_instability = GaussMarkovState(truth.accel_bias_instability, rng)
         self._gyro_instability = GaussMarkovState(truth.gyro_bias_instability, rng)
+        self._play = HysteresisPlay(truth.thermal.hysteresis_c)
         self._walk_history: list[tuple[float, FloatArray, FloatArray]] = []
 
     def walk_history(self) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -388,7 +398,8 @@ class ImuSimulator:
             truth.lever_arm_m,
         )
         temperature = truth.temperature_at(t) if self.temperature is None else self.temperature(t)
-        warm = (temperature - truth.temperature_c)[:, None]
+        effective = self._play.effective(temperature)
+        accel_warm, gyro_warm = truth.thermal.bias_change(effective)
         root_dt = np.sqrt(steps)[:, None]
         shape = (t.size, 3)
         accel_walk = self._accel_walk + np.cumsum(
@@ -407,7 +418,7 @@ class ImuSimulator:
             x.specific_force @ truth.accel_K.T
             + truth.accel_bias
             + accel_walk
-            + warm * truth.accel_bias_tempco
+            + accel_warm
             + accel_noise
             + self._accel_instability.sample(steps)
         )
@@ -415,10 +426,14 @@ class ImuSimulator:
             x.angular_rate @ truth.gyro_K.T
             + truth.gyro_bias
             + gyro_walk
-            + warm * truth.gyro_bias_tempco
+            + gyro_warm
             + gyro_noise
             + self._gyro_instability.sample(steps)
         )
+        if truth.thermal.changes_K():
+            accel_K_change, gyro_K_change = truth.thermal.K_change(effective)
+            accel += np.einsum("nij,nj->ni", accel_K_change, x.specific_force)
+            gyro += np.einsum("nij,nj->ni", gyro_K_change, x.angular_rate)
         return ImuOutputs(
             specific_force=quantised(accel, truth.accel_quantum),
             angular_rate=quantised(gyro, truth.gyro_quantum),

@@ -217,12 +217,27 @@ class SimConfig(_Strict):
     """Settings of the simulated bench (used when a driver or format is ``sim``, and by
     ``turncal sim``). ``noise``: "white" (white noise and a bias random walk) or
     "mems" (also bias instability and output quantisation, drivers/sim/noise.py).
-    ``chamber``: a simulated chamber around the table, served by ``turncal sim``."""
+    ``thermal``: how each unit's parameters depend on its temperature,
+    "linear-bias" (its biases by about 1e-5 m/s^2 and 1e-6 rad/s per degC, K not
+    at all) or "polynomial" (every b and K a random third-order polynomial about
+    25 degC, ``drivers/sim/thermal_truth.py``), with ``thermal_hysteresis_c``
+    (degC) between rising and falling temperatures. ``chamber``: a simulated
+    chamber around the table, served by ``turncal sim``."""
 
     speed: float = Field(default=100.0, gt=0.0, le=10000.0)
     seed: int = 1
     noise: Literal["white", "mems"] = "white"
+    thermal: Literal["linear-bias", "polynomial"] = "linear-bias"
+    thermal_hysteresis_c: float = Field(default=0.0, ge=0.0, le=20.0)
     chamber: SimChamberConfig | None = None
+
+    @model_validator(mode="after")
+    def _hysteresis_needs_polynomial(self) -> SimConfig:
+        if self.thermal_hysteresis_c > 0.0 and self.thermal != "polynomial":
+            raise ValueError(
+                f'thermal_hysteresis_c ({self.thermal_hysteresis_c:g}) needs thermal = "polynomial"'
+            )
+        return self
 
 
 class ServiceConfig(_Strict):

@@ -12,6 +12,7 @@ import numpy as np
 from turncal.drivers.sim import AxisLimits, ImuTruth, SimBench, SimGeometry, Site
 from turncal.drivers.sim.noise import NOISE_PRESETS
 from turncal.drivers.sim.thermal import ThermalConstants
+from turncal.drivers.sim.thermal_truth import ThermalTruth
 from turncal.drivers.sim.truth import UnitTruth
 from turncal.service.calibration.calibrate import TRIADS, triad_rows
 from turncal.service.calibration.kinematics import mounting_matrix
@@ -37,7 +38,13 @@ def build_bench(station: StationConfig, serials: Mapping[int, str]) -> SimBench:
     truths = {}
     for slot, serial in serials.items():
         config = station.slot_by_id(slot)
-        truth = ImuTruth.random(unit_seed(station.sim.seed, serial), serial)
+        seed = unit_seed(station.sim.seed, serial)
+        truth = ImuTruth.random(seed, serial)
+        if station.sim.thermal == "polynomial":
+            thermal = ThermalTruth.random(
+                np.random.default_rng((seed, 1)), hysteresis_c=station.sim.thermal_hysteresis_c
+            )
+            truth = dataclasses.replace(truth, thermal=thermal)
         truths[slot] = dataclasses.replace(
             truth,
             mounting=mounting_matrix(config.mounting_deg),

@@ -264,9 +264,9 @@ def test_stream_at_100_hz_matches_the_bench_truth() -> None:
         span_s = float(sample_time[-1] - sample_time[0])
         for triad, measured, x, bias, K, density, walk, tempco, lsb in (
             ("accel", "specific_force", inputs.specific_force, truth.accel_bias, truth.accel_K,
-             truth.accel_noise_density, truth.accel_bias_walk, truth.accel_bias_tempco, 1e-4),
+             truth.accel_noise_density, truth.accel_bias_walk, truth.thermal.accel_bias[0], 1e-4),
             ("gyro", "angular_rate", inputs.angular_rate, truth.gyro_bias, truth.gyro_K,
-             truth.gyro_noise_density, truth.gyro_bias_walk, truth.gyro_bias_tempco, 2e-5),
+             truth.gyro_noise_density, truth.gyro_bias_walk, truth.thermal.gyro_bias[0], 2e-5),
         ):  # fmt: skip
             expected = (x @ K.T).mean(axis=0) + bias
             sigma = density * math.sqrt(100.0) / math.sqrt(n)

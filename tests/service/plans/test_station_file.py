@@ -73,6 +73,11 @@ def test_per_axis_drives_take_their_ids_and_scaling() -> None:
             {**MINIMAL, "slot": [{"id": 1, "format": "can-dbc", "url": "u", "can_node": 16}]},
             "slot.0.can_node: Input should be less than or equal to 15 (got 16)",
         ),
+        ({**MINIMAL, "sim": {"thermal": "cubic"}}, "sim.thermal: Input should be 'linear-bias'"),
+        (
+            {**MINIMAL, "sim": {"thermal_hysteresis_c": 1.5}},
+            'thermal_hysteresis_c (1.5) needs thermal = "polynomial"',
+        ),
     ],
 )
 def test_bad_fields_are_named(data: dict[str, object], message: str) -> None:

@@ -4,7 +4,9 @@ with the run.
 A plan is refused when the plan check (``design.py``) finds a limit or rank problem,
 a triad without windows, a parameter the plan leaves undetermined in the run's solver
 mode, or, for a run that names a part, predicted sigmas or conditions above the part's
-limits at the noise the part states.
+limits at the noise the part states. A plan whose profiles name a chamber temperature
+needs a station with a chamber, set points inside its ``[min_c, max_c]``, and one set
+point per run (a run's calibration is solved at one temperature).
 """
 
 from __future__ import annotations
@@ -119,6 +121,29 @@ def _noise_of(part: PartLimits | None) -> NoiseSpec | None:
     )
 
 
+def temperature_problems(profiles: Sequence[Profile], station: StationConfig) -> list[str]:
+    """Why the profiles' chamber temperatures cannot run on ``station`` (empty: they can)."""
+    named = [(p.name, p.temperature.set_point_c) for p in profiles if p.temperature is not None]
+    if not named:
+        return []
+    chamber = station.chamber
+    if chamber is None:
+        return [
+            f"profile {name} sets {value:g} degC: the station has no [chamber]"
+            for name, value in named
+        ]
+    problems = [
+        f"profile {name} sets {value:g} degC, outside the chamber's "
+        f"[{chamber.min_c:g}, {chamber.max_c:g}] degC"
+        for name, value in named
+        if not chamber.min_c <= value <= chamber.max_c
+    ]
+    if len({value for _, value in named}) > 1:
+        listed = ", ".join(f"{name} at {value:g} degC" for name, value in named)
+        problems.append(f"one set point per run, got {listed}")
+    return problems
+
+
 def accept_plan(
     profiles: Sequence[Profile], station: StationConfig, part: PartLimits | None = None
 ) -> CheckedPlan:
@@ -127,7 +152,7 @@ def accept_plan(
     its predicted sigmas and conditions against the part's limits."""
     check = check_plan(profiles, station, _noise_of(part))
     missing = [f"{triad}: no windows in the plan" for triad, d in check.triads.items() if d is None]
-    problems = check.errors + missing
+    problems = check.errors + missing + temperature_problems(profiles, station)
     if not problems:
         problems += undetermined(check, station.solver.mode)
         if problems and station.solver.mode == "windows" and not undetermined(check, "samples"):

@@ -1,7 +1,9 @@
 """Motion profiles: YAML plans of static positions and constant-rate steps.
 
 Generators (``static_sweep``, ``static_product``, ``rate_ladder``) are expanded in
-file order. Axis lists are (outer, middle, inner); degrees, deg/s, seconds.
+file order. Axis lists are (outer, middle, inner); degrees, deg/s, seconds. A
+profile may name the chamber temperature it runs at (``temperature``): the
+chamber is set and the units soaked before its first step.
 Unknown keys are rejected; errors are one line naming the file, field and value.
 """
 
@@ -53,20 +55,46 @@ Step = StaticStep | RateStep
 
 
 @dataclass(frozen=True)
+class Soak:
+    """When the units are soaked: each one's own temperature (its IMU's channel) moves
+    by less than ``max_rate_c_per_min`` (the slope of a line through its last
+    ``hold_s``), at most ``timeout_s`` after the set point is given (IMU-clock s)."""
+
+    max_rate_c_per_min: float
+    hold_s: float
+    timeout_s: float
+
+
+@dataclass(frozen=True)
+class Temperature:
+    """The chamber set point (degC) a profile runs at, reached at ``ramp_c_per_min``
+    (None: at once), and when the units count as soaked there."""
+
+    set_point_c: float
+    ramp_c_per_min: float | None
+    soak: Soak
+
+
+@dataclass(frozen=True)
 class Profile:
-    """An expanded profile: its steps in execution order."""
+    """An expanded profile: its steps in execution order, and its chamber temperature
+    (None: the chamber, if any, is left as it is)."""
 
     name: str
     description: str
     steps: tuple[Step, ...]
+    temperature: Temperature | None = None
 
     @property
     def hash(self) -> str:
-        """sha256 hex of a canonical JSON of the expanded steps (independent of YAML layout)."""
-        rows = [
+        """sha256 hex of a canonical JSON of the expanded steps and the temperature
+        (independent of YAML layout; a profile without temperature hashes its steps)."""
+        rows: object = [
             {"kind": "static" if isinstance(s, StaticStep) else "rate", **asdict(s)}
             for s in self.steps
         ]
+        if self.temperature is not None:
+            rows = {"steps": rows, "temperature": asdict(self.temperature)}
         text = json.dumps(rows, sort_keys=True, separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -219,9 +247,32 @@ class _StepEntry(_Strict):
         return self._specs()[0].expand(d)
 
 
+class _Soak(_Strict):
+    max_rate_c_per_min: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 0.05
+    hold_s: Annotated[float, Field(ge=10.0, le=86_400.0, allow_inf_nan=False)] = 300.0
+    timeout_s: Annotated[float, Field(gt=0.0, le=604_800.0, allow_inf_nan=False)] = 14_400.0
+
+    @model_validator(mode="after")
+    def _hold_within_timeout(self) -> _Soak:
+        if self.hold_s > self.timeout_s:
+            raise ValueError(f"hold_s ({self.hold_s:g}) exceeds timeout_s ({self.timeout_s:g})")
+        return self
+
+
+class _Temperature(_Strict):
+    set_point_c: Annotated[float, Field(ge=-100.0, le=200.0, allow_inf_nan=False)]
+    ramp_c_per_min: Annotated[float, Field(gt=0.0, le=100.0, allow_inf_nan=False)] | None = None
+    soak: _Soak = _Soak()
+
+    def expand(self) -> Temperature:
+        soak = Soak(self.soak.max_rate_c_per_min, self.soak.hold_s, self.soak.timeout_s)
+        return Temperature(self.set_point_c, self.ramp_c_per_min, soak)
+
+
 class _ProfileFile(_Strict):
     name: str = Field(min_length=1)
     description: str = ""
+    temperature: _Temperature | None = None
     defaults: _Defaults = _Defaults()
     steps: Annotated[list[_StepEntry], Field(min_length=1)]
 
@@ -242,7 +293,8 @@ def parse_profile(data: Mapping[str, object], source: str = "profile") -> Profil
         message = first["msg"].removeprefix("Value error, ")
         raise ProfileError(f"{source}: {where}: {message}{shown}{extra}") from None
     steps = tuple(step for entry in spec.steps for step in entry.expand(spec.defaults))
-    return Profile(spec.name, spec.description, steps)
+    temperature = None if spec.temperature is None else spec.temperature.expand()
+    return Profile(spec.name, spec.description, steps, temperature)
 
 
 def load_profile_file(path: Path) -> Profile:
@@ -346,9 +398,9 @@ def predict_step_durations(profile: Profile, limits: TableLimits) -> list[float]
 
 
 def profile_summary(profile: Profile) -> dict[str, str | int | float]:
-    """Name, hash, step counts and total dwell (s) of a profile."""
+    """Name, hash, step counts and total dwell (s) of a profile, and its set point (degC)."""
     static = sum(isinstance(step, StaticStep) for step in profile.steps)
-    return {
+    summary: dict[str, str | int | float] = {
         "name": profile.name,
         "hash": profile.hash,
         "steps": len(profile.steps),
@@ -356,3 +408,6 @@ def profile_summary(profile: Profile) -> dict[str, str | int | float]:
         "rate_steps": len(profile.steps) - static,
         "total_dwell_s": sum(step.dwell_s for step in profile.steps),
     }
+    if profile.temperature is not None:
+        summary["set_point_c"] = profile.temperature.set_point_c
+    return summary

@@ -47,8 +47,9 @@ class RunHooks:
     the moments a pause is taken and left, each IMU link's state as the run
     identifies it (``link(slot, None)`` when it answers, else the reason), each
     table-link and IMU-link fault ridden through (``table_link(fault, down_s)``,
-    ``imu_link(slot, fault, down_s)``), and each slot that fails alone while the
-    run goes on (``slot_failed(slot, reason)``)."""
+    ``imu_link(slot, fault, down_s)``), each slot that fails alone while the
+    run goes on (``slot_failed(slot, reason)``), and each soak at a profile's
+    chamber temperature once reached (``soaked(summary)``)."""
 
     progress: Callable[[Progress], None] | None = None
     windows: Callable[[Sequence[WindowRecord]], None] | None = None
@@ -60,6 +61,7 @@ class RunHooks:
     table_link: Callable[[str, float], None] | None = None
     imu_link: Callable[[int, str, float], None] | None = None
     slot_failed: Callable[[int, str], None] | None = None
+    soaked: Callable[[dict[str, object]], None] | None = None
 
 
 @dataclass(frozen=True)

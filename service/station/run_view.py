@@ -162,7 +162,8 @@ def _progress(
     total_s = sum(predicted) or 1.0
     current = live.progress
     step = current.step if current else steps_done + 1
-    within = current.window_fraction if current and current.phase != "moving" else 0.0
+    in_window = current is not None and current.phase not in ("moving", "soaking")
+    within = current.window_fraction if current is not None and in_window else 0.0
     done_s = sum(predicted[: max(step - 1, 0)]) + within * predicted[min(step, len(predicted)) - 1]
     fraction = min(done_s / total_s, 1.0)
     start_fraction = sum(predicted[: live.skip_steps]) / total_s

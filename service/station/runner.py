@@ -343,9 +343,9 @@ async def _ready_slots(
 
 
 def journaled_links(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:
-    """``hooks`` that also journal each link fault ridden through as a run event
-    (``table-link``, ``imu-link``)."""
-    given_table, given_imu = hooks.table_link, hooks.imu_link
+    """``hooks`` that also journal each link fault ridden through and each soak as a run
+    event (``table-link``, ``imu-link``, ``soak``)."""
+    given_table, given_imu, given_soaked = hooks.table_link, hooks.imu_link, hooks.soaked
 
     def table_link(fault: str, down_s: float) -> None:
         recorder.event("table-link", {"fault": fault, "down_s": round(down_s, 3)})
@@ -357,7 +357,12 @@ def journaled_links(hooks: RunHooks, recorder: RunRecorder) -> RunHooks:
         if given_imu is not None:
             given_imu(slot, fault, down_s)
 
-    return dataclasses.replace(hooks, table_link=table_link, imu_link=imu_link)
+    def soaked(summary: dict[str, object]) -> None:
+        recorder.event("soak", summary)
+        if given_soaked is not None:
+            given_soaked(summary)
+
+    return dataclasses.replace(hooks, table_link=table_link, imu_link=imu_link, soaked=soaked)
 
 
 def _failing_alone(

@@ -17,6 +17,10 @@ slot alone: the run goes on with the others (and fails when none is left). A
 fault that is not transient (the interlock, a drive alarm, a refused command),
 a link down beyond its grace period, or more than ``RECOVERIES_PER_STEP``
 recoveries in one step end the run in a safe stop.
+
+A profile with a chamber temperature first brings the table to rest, gives the
+chamber its set point and waits for every unit's soak (``soak.py``); a soak
+that does not settle in time is a chamber fault (the chamber is made safe too).
 """
 
 from __future__ import annotations
@@ -33,8 +37,8 @@ from turncal.drivers.turntable import InterlockFault, TableStatus, Turntable, Tu
 from turncal.service.calibration.records import WindowRecord
 from turncal.service.calibration.windows import WindowHeader, WindowQualityError
 from turncal.service.plans.acceptance import CheckedPlan
-from turncal.service.plans.profiles import StaticStep, Step
-from turncal.service.station.chamber_watch import ChamberWatch
+from turncal.service.plans.profiles import Profile, StaticStep, Step
+from turncal.service.station.chamber_watch import ChamberFault, ChamberWatch
 from turncal.service.station.imu_readers import ImuReaders
 from turncal.service.station.raw_file import RawWriter
 from turncal.service.station.recovery import TRANSIENT_TABLE_FAULTS, reconnect_table
@@ -46,6 +50,7 @@ from turncal.service.station.run_control import (
     SlotSetup,
     Timeouts,
 )
+from turncal.service.station.soak import Soaker, SoakTimeout
 from turncal.service.station.step_windows import MIN_COVERAGE, ShortWindow, StepWindows, WindowCut
 from turncal.service.store import Store
 
@@ -263,6 +268,36 @@ class Sequencer:
         if self.hooks.resumed is not None:
             self.hooks.resumed()
 
+    async def _soak(self, profile: Profile, at: Progress) -> None:
+        """The table at rest, the chamber at the profile's set point, every unit soaked."""
+        temperature, watch = profile.temperature, self.chamber
+        if temperature is None:
+            return
+        if watch is None:
+            raise ChamberFault(f"profile {profile.name} needs a chamber: the station has none")
+        await self.table.run_at((0.0, 0.0, 0.0))
+        await self._wait_motion(self.timeouts.motion_margin_s)
+
+        def progress(fraction: float) -> None:
+            self._progress(Progress(at.profile, at.step, at.steps, "soaking", fraction))
+
+        progress(0.0)
+        soaker = Soaker(
+            watch.chamber,
+            self.readers.streams,
+            self._check,
+            progress,
+            max(self.poll_interval_s, 0.05),
+            self.timeouts.command_s,
+        )
+        try:
+            summary = await soaker.soak(temperature)
+        except SoakTimeout as error:
+            watch.error = ChamberFault(str(error))
+            raise watch.error from None
+        if self.hooks.soaked is not None:
+            self.hooks.soaked({"profile": profile.name, **summary})
+
     async def run(self, plan: CheckedPlan, skip_steps: int = 0) -> None:
         """Run every step of the plan; each step's predicted time bounds its motion (s).
 
@@ -279,10 +314,14 @@ class Sequencer:
             await self.readers.start()
             number = 0
             for profile, timeouts in zip(plan.profiles, plan.step_durations_s, strict=True):
+                soaked = profile.temperature is None
                 for step, timeout in zip(profile.steps, timeouts, strict=True):
                     number += 1
                     if number <= skip_steps:
                         continue
+                    if not soaked:  # also when a resumed run starts inside the profile
+                        await self._soak(profile, Progress(profile.name, number, total, "", 0.0))
+                        soaked = True
                     progress = Progress(profile.name, number, total, "moving", 0.0)
                     await self._step(step, progress, timeout + self.timeouts.motion_margin_s)
                     if self.control.pause.is_set() and number < total:

@@ -12,7 +12,9 @@ import pytest
 from turncal.service.plans.profiles import (
     ProfileError,
     RateStep,
+    Soak,
     StaticStep,
+    Temperature,
     check_limits,
     parse_profile,
     predict_step_durations,
@@ -264,3 +266,35 @@ def test_predicted_durations() -> None:
             0.5 + triangle_360 + 0.25 + 2.0 + 30.0,
         ]
     )
+
+
+def test_a_profile_may_name_its_chamber_temperature() -> None:
+    plain = parse_profile(_one_static())
+    warm = parse_profile({**_one_static(), "temperature": {"set_point_c": 60}})
+    assert plain.temperature is None
+    assert warm.temperature == Temperature(60.0, None, Soak(0.05, 300.0, 14_400.0))
+    assert warm.steps == plain.steps
+    hot = parse_profile({**_one_static(), "temperature": {"set_point_c": 85}})
+    assert len({plain.hash, warm.hash, hot.hash}) == 3
+    assert profile_summary(warm)["set_point_c"] == 60.0
+    assert "set_point_c" not in profile_summary(plain)
+    ramped = {"set_point_c": -40, "ramp_c_per_min": 2, "soak": {"hold_s": 600, "timeout_s": 9000}}
+    cold = parse_profile({**_one_static(), "temperature": ramped})
+    assert cold.temperature == Temperature(-40.0, 2.0, Soak(0.05, 600.0, 9000.0))
+
+
+@pytest.mark.parametrize(
+    ("temperature", "named"),
+    [
+        ({"set_point_c": 500}, "temperature.set_point_c"),
+        ({"set_point_c": 20, "ramp_c_per_min": 0}, "temperature.ramp_c_per_min"),
+        ({"set_point_c": 20, "soak": {"hold_s": 5}}, "temperature.soak.hold_s"),
+        ({"set_point_c": 20, "soak": {"max_rate_c_per_min": -1}}, "soak.max_rate_c_per_min"),
+        ({"set_point_c": 20, "soak": {"hold_s": 600, "timeout_s": 60}}, "exceeds timeout_s"),
+        ({"set_point": 20}, "temperature.set_point"),
+    ],
+)
+def test_bad_temperatures_are_refused_naming_the_field(
+    temperature: dict[str, object], named: str
+) -> None:
+    assert named in _error({**_one_static(), "temperature": temperature})

@@ -153,6 +153,36 @@ class UnitView(BaseModel):
     active_version: int | None
 
 
+class ThermalPointView(BaseModel):
+    version: int
+    run_id: int
+    temperature_c: float = Field(
+        description="Mean of the calibration's windows' unit temperatures."
+    )
+    temperature_spread_c: float
+
+
+class ThermalParameterView(BaseModel):
+    order: int = Field(description="Polynomial order of least AIC, 0..3.")
+    reference_c: float
+    valid_c: list[float] = Field(description="Lowest and highest temperature fitted (degC).")
+    coefficients: list[float] = Field(
+        description="Coefficient k multiplies (T - reference_c)^k; SI unit of the parameter "
+        "per degC^k."
+    )
+    covariance: list[list[float]]
+    chi2: float
+    dof: int
+    aic: list[float] = Field(description="AIC of each order tried (index = order).")
+
+
+class ThermalModelView(BaseModel):
+    serial: str
+    criterion: str
+    points: list[ThermalPointView]
+    parameters: dict[str, ThermalParameterView]
+
+
 class ParameterView(BaseModel):
     estimate: float
     sigma: float

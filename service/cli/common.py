@@ -22,6 +22,7 @@ from turncal.drivers.modbus_client import ModbusError
 from turncal.drivers.turntable import TurntableError
 from turncal.service.calibration.records import SolverMode
 from turncal.service.calibration.solver import SolverError
+from turncal.service.calibration.thermal_model import ThermalModelError
 from turncal.service.plans.acceptance import PlanRefused
 from turncal.service.plans.design import NoiseSpecError
 from turncal.service.plans.parts import PartError
@@ -71,7 +72,7 @@ ERROR_CODES: tuple[tuple[tuple[type[Exception], ...], int], ...] = (
         ),
         USAGE,
     ),
-    ((SolverError,), FAILED),
+    ((SolverError, ThermalModelError), FAILED),
     ((RunError, ImuError, TurntableError, ChamberError, LinkError, ModbusError, OSError), FAULT),
 )
 KNOWN_ERRORS = tuple(kind for kinds, _ in ERROR_CODES for kind in kinds)

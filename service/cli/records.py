@@ -1,4 +1,4 @@
-"""Commands that read or amend the store: units, show, export, report, keys."""
+"""Commands that read or amend the store: units, show, thermal, export, report, keys."""
 
 from __future__ import annotations
 
@@ -10,16 +10,20 @@ import typer
 from rich.table import Table
 
 from turncal.service.calibration.export_formats import ExportFormat, export_document
+from turncal.service.calibration.units import report_scale, report_value
 from turncal.service.cli.common import (
     DbOption,
+    JsonOption,
     UsageError,
     console,
     err_console,
     exit_codes,
     opened_store,
+    results_console,
 )
-from turncal.service.cli.output import verdict
+from turncal.service.cli.output import check_json_target, verdict, write_json
 from turncal.service.reports import ReportFormat, report_filename
+from turncal.service.reports.unit_thermal import thermal_model_json, unit_thermal_model
 from turncal.service.store.keys import Role, issue_key
 
 keys_app = typer.Typer(help="API keys of the station service.", no_args_is_help=True)
@@ -64,6 +68,31 @@ def show(serial: str, db: DbOption = None) -> None:
                 "*" if record.version == active else "",
             )
         console.print(table)
+
+
+def thermal(serial: str, json_out: JsonOption = None, db: DbOption = None) -> None:
+    """A unit's thermal model: each parameter over the temperatures of its calibrations
+    (one per run), the polynomial order of least AIC (at most third)."""
+    out = results_console(json_out)
+    with exit_codes(), opened_store(db, existing=True) as (store, _):
+        check_json_target(json_out)
+        model = unit_thermal_model(store, serial)
+        table = Table("parameter", "order", "at reference", "sigma", "unit", "valid degC")
+        points = ", ".join(f"v{p.record.version} {p.temperature_c:.1f}" for p in model.points)
+        table.title = f"unit {serial}: calibrations at {points} degC"
+        for name, fit in model.parameters.items():
+            factor, unit = report_scale(name)
+            value, sigma = fit.value(fit.reference_c)
+            table.add_row(
+                name,
+                str(fit.order),
+                f"{report_value(name, float(value[0])):.4g}",
+                f"{float(sigma[0]) * factor:.3g}",
+                unit,
+                f"{fit.valid_c[0]:.1f}..{fit.valid_c[1]:.1f}",
+            )
+        out.print(table)
+        write_json(json_out, thermal_model_json(model))
 
 
 def report(

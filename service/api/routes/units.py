@@ -1,4 +1,5 @@
-"""Units: every unit with its calibration state, a page at a time; one serial's record."""
+"""Units: every unit with its calibration state, a page at a time; one serial's record and
+its thermal model."""
 
 from __future__ import annotations
 
@@ -8,9 +9,11 @@ from fastapi import APIRouter, Path, Query, Request, Response
 
 from turncal.service.api import API_PREFIX, EngineDep
 from turncal.service.api.auth import StationKey
-from turncal.service.api.models import UnitSummary, UnitView
+from turncal.service.api.models import ThermalModelView, UnitSummary, UnitView
 from turncal.service.api.paging import Cursor, Limit, link_next, page_of, text_cursor
 from turncal.service.api.problems import ApiProblem, problem_responses
+from turncal.service.calibration.thermal_model import ThermalModelError
+from turncal.service.reports.unit_thermal import thermal_model_json, unit_thermal_model
 from turncal.service.store import Store
 
 router = APIRouter(prefix=API_PREFIX, tags=["units"])
@@ -35,6 +38,21 @@ def get_unit(serial: Serial, engine: EngineDep, _: StationKey) -> dict[str, Any]
     """A unit and its active calibration version (null when none is active)."""
     unit = known_unit(engine.store, serial)
     return unit | {"active_version": engine.store.active_version(serial)}
+
+
+@router.get(
+    "/units/{serial}/thermal-model",
+    response_model=ThermalModelView,
+    responses=problem_responses(401, 403, 404, 409, 422),
+)
+def get_thermal_model(serial: Serial, engine: EngineDep, _: StationKey) -> dict[str, Any]:
+    """Each parameter over the temperatures of the unit's calibrations (one per run; 409
+    ``no-thermal-model`` when they do not span two temperatures)."""
+    known_unit(engine.store, serial)
+    try:
+        return thermal_model_json(unit_thermal_model(engine.store, serial))
+    except ThermalModelError as error:
+        raise ApiProblem(409, "no-thermal-model", str(error), serial=serial) from None
 
 
 @router.get("/units", response_model=list[UnitSummary], responses=problem_responses(401, 403, 422))

@@ -23,7 +23,11 @@ from turncal.service.cli.common import (
 )
 from turncal.service.cli.output import check_json_target, verdict, write_json
 from turncal.service.reports import ReportFormat, report_filename
-from turncal.service.reports.unit_thermal import thermal_model_json, unit_thermal_model
+from turncal.service.reports.unit_thermal import (
+    thermal_model_c_header,
+    thermal_model_json,
+    unit_thermal_model,
+)
 from turncal.service.store.keys import Role, issue_key
 
 keys_app = typer.Typer(help="API keys of the station service.", no_args_is_help=True)
@@ -70,12 +74,21 @@ def show(serial: str, db: DbOption = None) -> None:
         console.print(table)
 
 
-def thermal(serial: str, json_out: JsonOption = None, db: DbOption = None) -> None:
+def thermal(
+    serial: str,
+    c_header: Annotated[
+        Path | None, typer.Option("--c-header", help="Also write the model as a C header here.")
+    ] = None,
+    json_out: JsonOption = None,
+    db: DbOption = None,
+) -> None:
     """A unit's thermal model: each parameter over the temperatures of its calibrations
     (one per run), the polynomial order of least AIC (at most third)."""
     out = results_console(json_out)
     with exit_codes(), opened_store(db, existing=True) as (store, _):
         check_json_target(json_out)
+        if c_header is not None and not c_header.parent.is_dir():
+            raise UsageError(f"--c-header {c_header}: no folder {c_header.parent}")
         model = unit_thermal_model(store, serial)
         table = Table("parameter", "order", "at reference", "sigma", "unit", "valid degC")
         points = ", ".join(f"v{p.record.version} {p.temperature_c:.1f}" for p in model.points)
@@ -93,6 +106,11 @@ def thermal(serial: str, json_out: JsonOption = None, db: DbOption = None) -> No
             )
         out.print(table)
         write_json(json_out, thermal_model_json(model))
+        if c_header is not None:
+            try:
+                c_header.write_text(thermal_model_c_header(store, model), encoding="utf-8")
+            except OSError as error:
+                raise UsageError(f"cannot write {c_header}: {error.strerror or error}") from None
 
 
 def report(

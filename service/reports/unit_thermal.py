@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from turncal.service.calibration.records import CalibrationRecord
+from turncal.service.calibration.thermal_exports import thermal_c_header
 from turncal.service.calibration.thermal_model import ThermalFit, ThermalModelError, fit_thermal
 from turncal.service.store import Store
 
@@ -105,3 +106,16 @@ def thermal_model_json(model: UnitThermalModel) -> dict[str, Any]:
             for name, fit in model.parameters.items()
         },
     }
+
+
+def thermal_model_c_header(store: Store, model: UnitThermalModel) -> str:
+    """The model as a C header, its unit and calibrations named in the comment."""
+    unit = store.unit(model.serial) or {}
+    points = ", ".join(f"v{p.record.version} at {p.temperature_c:.2f}" for p in model.points)
+    facts = {
+        "part": unit.get("part", ""),
+        "lot": unit.get("lot", ""),
+        "calibrations": f"{points} degC",
+        "order": "of least AIC, at most 3",
+    }
+    return thermal_c_header(model.serial, model.parameters, facts)

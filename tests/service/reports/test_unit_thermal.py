@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from tests.support.store import PROFILES, calibration, window
 from turncal.service.calibration.records import ParameterEstimate
+from turncal.service.calibration.thermal_exports import PARAMETERS
 from turncal.service.calibration.thermal_model import ThermalModelError
 from turncal.service.cli import app
 from turncal.service.reports.unit_thermal import thermal_model_json, unit_thermal_model
@@ -33,10 +34,8 @@ def calibrated_at(store: Store, temperature_c: float, estimate: float) -> None:
         for k in range(3)
     ]
     record = calibration("S1", run_id, ids)
-    params = {
-        "accel.b.x": ParameterEstimate(estimate, 1e-6),
-        "gyro.K.zz": ParameterEstimate(1, 1e-5),
-    }
+    params = {name: ParameterEstimate(float(name[-2] == name[-1]), 1e-5) for name in PARAMETERS}
+    params["accel.b.x"] = ParameterEstimate(estimate, 1e-6)
     store.add_calibration(dataclasses.replace(record, params=params))
 
 
@@ -85,9 +84,12 @@ def test_a_unit_calibrated_at_one_temperature_has_no_model(tmp_path: Path) -> No
 
 
 def test_the_command_prints_the_model_and_writes_its_json(db: Path, tmp_path: Path) -> None:
-    out = tmp_path / "thermal.json"
-    result = CliRunner().invoke(app, ["thermal", "S1", "--db", str(db), "--json", str(out)])
+    out, header = tmp_path / "thermal.json", tmp_path / "thermal.h"
+    command = ["thermal", "S1", "--db", str(db), "--json", str(out), "--c-header", str(header)]
+    result = CliRunner().invoke(app, command)
     assert result.exit_code == 0, result.output
+    assert "#define TURNCAL_THERMAL_PARAMETERS 24" in header.read_text()
+    assert "v1 at -19.90, v2 at 25.10, v4 at 60.10 degC" in header.read_text()
     assert "accel.b.x" in result.output and "-19.9..60.1" in result.output
     document = json.loads(out.read_text())
     assert document["serial"] == "S1" and "AIC" in document["criterion"]

@@ -31,6 +31,7 @@ from turncal.drivers.sim.imu_model import (
     parameter_truth,
 )
 from turncal.drivers.sim.thermal import ThermalChamber, ThermalConstants
+from turncal.drivers.sim.thermal_truth import thermal_coefficients
 from turncal.drivers.sim.truth import UnitTruth
 from turncal.drivers.turntable.base import (
     AXES,
@@ -170,7 +171,13 @@ class SimBench:
         truth = self._truths[slot]
         times, accel_walk, gyro_walk = self._units[slot].walk_history()
         return UnitTruth(
-            truth.serial, parameter_truth(truth), truth.sample_clock_s(times), accel_walk, gyro_walk
+            truth.serial,
+            parameter_truth(truth),
+            truth.sample_clock_s(times),
+            accel_walk,
+            gyro_walk,
+            truth.thermal.reference_c,
+            thermal_coefficients(truth.thermal),
         )
 
     def run_truth(

@@ -131,6 +131,23 @@ class ThermalTruth:
         return powers
 
 
+def thermal_coefficients(model: ThermalTruth) -> dict[str, list[float]]:
+    """Each parameter's coefficients c1.. of ``(T - reference_c)^k`` by name ("accel.b.x" ..
+    "gyro.K.zz")."""
+    names = "xyz"
+    coefficients: dict[str, list[float]] = {}
+    for triad, bias, K in (
+        ("accel", model.accel_bias, model.accel_K),
+        ("gyro", model.gyro_bias, model.gyro_K),
+    ):
+        for i, axis in enumerate(names):
+            coefficients[f"{triad}.b.{axis}"] = bias[:, i].tolist()
+        for i, row in enumerate(names):
+            for j, col in enumerate(names):
+                coefficients[f"{triad}.K.{row}{col}"] = K[:, i, j].tolist()
+    return coefficients
+
+
 class HysteresisPlay:
     """The play operator's state across successive blocks of one unit's temperatures."""
 

@@ -3,13 +3,16 @@
 A calibration estimates the bias a unit had while its windows were measured,
 so the truth of a bias is the unit's initial bias plus its bias walk averaged
 over the instants of the windows a triad used. The record keeps the walk's
-history on the IMU's own sample clock (the clock windows are timed on).
+history on the IMU's own sample clock (the clock windows are timed on), and
+each parameter's change with temperature: coefficients c1..c3 of ``(T -
+thermal_reference_c)^k`` (``thermal_truth.py``), ``params`` being the values at
+that reference.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,6 +30,14 @@ class UnitTruth:
     clock_s: FloatArray
     accel_walk: FloatArray
     gyro_walk: FloatArray
+    thermal_reference_c: float = 25.0
+    thermal: dict[str, list[float]] = field(default_factory=dict)
+
+    def at_temperature(self, name: str, temperature_c: float) -> float:
+        """Parameter ``name`` at a unit temperature (degC), without the bias walk."""
+        offset = temperature_c - self.thermal_reference_c
+        change = sum(c * offset ** (k + 1) for k, c in enumerate(self.thermal.get(name, [])))
+        return self.params[name] + change
 
     def at_windows(self, window_clock_s: Mapping[str, Sequence[float]]) -> dict[str, float]:
         """The 24 parameters with each triad's bias averaged over its windows' times."""
@@ -50,6 +61,8 @@ class UnitTruth:
             "clock_s": self.clock_s[::step].tolist(),
             "accel_walk": self.accel_walk[::step].tolist(),
             "gyro_walk": self.gyro_walk[::step].tolist(),
+            "thermal_reference_c": self.thermal_reference_c,
+            "thermal": self.thermal,
         }
 
     @classmethod
@@ -60,4 +73,9 @@ class UnitTruth:
             clock_s=np.asarray(record["clock_s"], dtype=float),
             accel_walk=np.asarray(record["accel_walk"], dtype=float).reshape(-1, 3),
             gyro_walk=np.asarray(record["gyro_walk"], dtype=float).reshape(-1, 3),
+            thermal_reference_c=float(record.get("thermal_reference_c", 25.0)),
+            thermal={
+                name: [float(c) for c in values]
+                for name, values in record.get("thermal", {}).items()
+            },
         )

@@ -163,7 +163,7 @@ class ThermalPointView(BaseModel):
 
 
 class ThermalParameterView(BaseModel):
-    order: int = Field(description="Polynomial order of least AIC, 0..3.")
+    order: int = Field(description="Highest polynomial order in the Akaike average, 0..3.")
     reference_c: float
     valid_c: list[float] = Field(description="Lowest and highest temperature fitted (degC).")
     coefficients: list[float] = Field(
@@ -174,6 +174,7 @@ class ThermalParameterView(BaseModel):
     chi2: float
     dof: int
     aic: list[float] = Field(description="AIC of each order tried (index = order).")
+    weights: list[float] = Field(description="Akaike weight of each order (index = order).")
 
 
 class ThermalModelView(BaseModel):

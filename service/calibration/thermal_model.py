@@ -8,19 +8,21 @@ temperatures) gives an estimate ``y_i`` with its 1-sigma ``s_i``. The model is
 fitted by weighted least squares; ``reference_c`` is the middle of the
 temperatures and ``scale_c`` half their range, so the columns stay well
 conditioned (the coefficients are given in the unscaled variable ``T -
-reference_c`` as well). The order (0 to ``MAX_ORDER``, and below the number
-of temperatures) is the one of least Akaike criterion
+reference_c`` as well). Every order from 0 to ``MAX_ORDER`` (and below the
+number of temperatures) is fitted, each with its Akaike criterion
 
     AIC = chi^2 + 2 m        (m = order + 1 coefficients)
 
 with the sigmas taken as known (honest per the solver's tests), so chi^2 is
 the weighted residual sum (the small-sample correction AICc is for a variance
 estimated from the residuals; with three set points it would forbid even a
-line). An order is kept when it lowers chi^2 by more than 2: a term the data
-cannot see costs some variance, a term left out would bias the model. The
-coefficients' covariance is the weighted LS one, scaled by ``max(1, chi^2 /
-dof)`` when the chosen order leaves residuals larger than the sigmas explain.
-Pure numpy.
+line). Each order's covariance is its weighted LS one, scaled by ``max(1,
+chi^2 / dof)``. The model is their average with Akaike weights ``w ∝ exp(-AIC
+/ 2)`` (a missing coefficient counted as 0), and its covariance the mixture's,
+``sum w (C_m + (c_m - c)(c_m - c)^T)``: choosing one order would bias the
+coefficients it keeps whenever a higher term is there but near the noise, and
+its sigmas would not show it (Buckland, Burnham and Augustine 1997). Orders of
+weight below ``NEGLIGIBLE_WEIGHT`` are left out. Pure numpy.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 MAX_ORDER = 3
+NEGLIGIBLE_WEIGHT = 1e-4
+"""Orders whose Akaike weight is below this are left out of the average."""
 
 
 class ThermalModelError(ValueError):
@@ -45,9 +49,10 @@ class ThermalFit:
     """One parameter's polynomial over temperature.
 
     ``coefficients`` (order + 1,) multiply ``(T - reference_c)^k`` (units of the
-    parameter per degC^k), ``covariance`` is theirs; ``valid_c`` the range of the
-    temperatures fitted; ``chi2`` and ``dof`` the fit's; ``criterion`` the AIC
-    of each order tried (index = order).
+    parameter per degC^k; ``order`` the highest order in the average),
+    ``covariance`` is theirs; ``valid_c`` the range of the temperatures fitted;
+    ``chi2`` and ``dof`` those of the likeliest order; ``criterion`` the AIC and
+    ``weights`` the Akaike weight of each order tried (index = order).
     """
 
     reference_c: float
@@ -57,6 +62,7 @@ class ThermalFit:
     chi2: float
     dof: int
     criterion: tuple[float, ...]
+    weights: tuple[float, ...]
 
     @property
     def order(self) -> int:
@@ -95,7 +101,7 @@ def _weighted_fit(
 def fit_thermal(
     temperature_c: Sequence[float], estimate: Sequence[float], sigma: Sequence[float]
 ) -> ThermalFit:
-    """The polynomial of least AIC through the estimates at their temperatures (degC)."""
+    """The Akaike average of polynomials through the estimates at their temperatures (degC)."""
     temperature = np.asarray(temperature_c, dtype=float)
     values = np.asarray(estimate, dtype=float)
     sigmas = np.asarray(sigma, dtype=float)
@@ -114,23 +120,37 @@ def fit_thermal(
         )
     reference, scale = (low + high) / 2.0, (high - low) / 2.0
     offset = (temperature - reference) / scale
-    fits, criterion = [], []
-    for order in range(min(MAX_ORDER, n - 1) + 1):
-        coefficients, covariance, chi2 = _weighted_fit(offset, values, sigmas, order)
+    top = min(MAX_ORDER, n - 1)
+    coefficients = np.zeros((top + 1, top + 1))
+    covariances = np.zeros((top + 1, top + 1, top + 1))
+    criterion, chi2s = [], []
+    for order in range(top + 1):
+        fitted, covariance, chi2 = _weighted_fit(offset, values, sigmas, order)
+        if n - order - 1 > 0:
+            covariance = covariance * max(1.0, chi2 / (n - order - 1))
+        coefficients[order, : order + 1] = fitted
+        covariances[order, : order + 1, : order + 1] = covariance
         criterion.append(chi2 + 2.0 * (order + 1))
-        fits.append((coefficients, covariance, chi2))
-    order = int(np.argmin(criterion))
-    coefficients, covariance, chi2 = fits[order]
-    dof = n - order - 1
-    if dof > 0:
-        covariance = covariance * max(1.0, chi2 / dof)
-    unscale = scale ** -np.arange(order + 1)
+        chi2s.append(chi2)
+    weights = np.exp(-(np.array(criterion) - min(criterion)) / 2.0)
+    weights /= weights.sum()
+    kept = int(np.flatnonzero(weights >= NEGLIGIBLE_WEIGHT).max())
+    weights = np.where(np.arange(top + 1) <= kept, weights, 0.0)
+    weights /= weights.sum()
+    mean = weights @ coefficients
+    spread = coefficients - mean
+    covariance = np.einsum("m,mij->ij", weights, covariances) + np.einsum(
+        "m,mi,mj->ij", weights, spread, spread
+    )
+    likeliest = int(np.argmin(criterion))
+    unscale = scale ** -np.arange(kept + 1)
     return ThermalFit(
         reference_c=reference,
-        coefficients=coefficients * unscale,
-        covariance=covariance * np.outer(unscale, unscale),
+        coefficients=mean[: kept + 1] * unscale,
+        covariance=covariance[: kept + 1, : kept + 1] * np.outer(unscale, unscale),
         valid_c=(low, high),
-        chi2=chi2,
-        dof=dof,
+        chi2=chi2s[likeliest],
+        dof=n - likeliest - 1,
         criterion=tuple(float(c) for c in criterion),
+        weights=tuple(float(w) for w in weights),
     )

@@ -36,6 +36,7 @@ from turncal.service.cli.output import (
     verdict_line,
     write_json,
 )
+from turncal.service.cli.thermal_demo import thermal_demo
 from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.design import NoiseSpec, check_plan
 from turncal.service.plans.search_path import SearchPath, load_profile
@@ -62,13 +63,24 @@ parts_app = typer.Typer(help="Part limits.", no_args_is_help=True)
 
 def demo(
     speed: Annotated[float, typer.Option(help="Simulated-bench speed-up over real time.")] = 100.0,
+    thermal: Annotated[
+        bool,
+        typer.Option(
+            "--thermal", help="Calibrate at five chamber set points and fit each parameter over T."
+        ),
+    ] = False,
     json_out: JsonOption = None,
     db: DbOption = None,
 ) -> None:
-    """Calibrate two simulated units with paper-accel-72 and paper-gyro-21."""
+    """Calibrate two simulated units with paper-accel-72 and paper-gyro-21 (--thermal:
+    with accel-24 and gyro-quick at each of five chamber set points, then their thermal
+    models against the simulated truth)."""
     out = results_console(json_out)
     with exit_codes():
         check_json_target(json_out)
+        if thermal:
+            thermal_demo(out, speed, json_out, db)
+            return
         with opened_store(db) as (store, raw_dir), progress_bar() as progress:
             result, truths = asyncio.run(
                 run_demo(store, raw_dir, speed, progress_printer(progress))

@@ -83,7 +83,7 @@ def thermal(
     db: DbOption = None,
 ) -> None:
     """A unit's thermal model: each parameter over the temperatures of its calibrations
-    (one per run), the polynomial order of least AIC (at most third)."""
+    (one per run), polynomials of orders 0 to 3 averaged by their Akaike weights."""
     out = results_console(json_out)
     with exit_codes(), opened_store(db, existing=True) as (store, _):
         check_json_target(json_out)

@@ -4,7 +4,8 @@ Every run that calibrated the unit gives one point per parameter: its newest
 version from that run (a run solved again, say in the other mode, reuses the
 same windows, so its versions are not independent points) at the mean of its
 windows' unit temperatures. Each parameter is then fitted over the points
-(``calibration/thermal_model.py``: the order of least AIC, at most third).
+(``calibration/thermal_model.py``: orders 0 to 3 averaged by their Akaike
+weights).
 A thermal model needs calibrations at two or more temperatures.
 """
 
@@ -82,7 +83,8 @@ def thermal_model_json(model: UnitThermalModel) -> dict[str, Any]:
     reference_c`` (SI units per degC^k), its covariance, valid range and fit."""
     return {
         "serial": model.serial,
-        "criterion": "AIC (chi^2 + 2 coefficients, sigmas known), order at most 3",
+        "criterion": "orders 0..3 averaged with Akaike weights (AIC = chi^2 + 2 coefficients, "
+        "sigmas known)",
         "points": [
             {
                 "version": point.record.version,
@@ -102,6 +104,7 @@ def thermal_model_json(model: UnitThermalModel) -> dict[str, Any]:
                 "chi2": fit.chi2,
                 "dof": fit.dof,
                 "aic": list(fit.criterion),
+                "weights": list(fit.weights),
             }
             for name, fit in model.parameters.items()
         },
@@ -116,6 +119,6 @@ def thermal_model_c_header(store: Store, model: UnitThermalModel) -> str:
         "part": unit.get("part", ""),
         "lot": unit.get("lot", ""),
         "calibrations": f"{points} degC",
-        "order": "of least AIC, at most 3",
+        "order": "orders 0..3 averaged by Akaike weight",
     }
     return thermal_c_header(model.serial, model.parameters, facts)

@@ -23,7 +23,7 @@ from typing import Any
 from turncal.drivers.sim.servers import ImuFormat
 from turncal.service.plans.acceptance import accept_plan
 from turncal.service.plans.search_path import SearchPath
-from turncal.service.plans.station_file import load_station
+from turncal.service.plans.station_file import StationConfig, load_station
 from turncal.service.station.connections import apply_overrides, build_drivers
 from turncal.service.station.run_control import Progress, RunHooks
 from turncal.service.station.runner import RunContext, RunError, RunResult, execute_run
@@ -126,6 +126,15 @@ class SimulatorProcess:
         record: dict[str, Any] = json.loads(self.truth_file.read_text(encoding="utf-8"))
         return record
 
+    def station(self, station: StationConfig) -> StationConfig:
+        """``station`` pointed at the servers this simulator started (table, IMUs, chamber)."""
+        imus = [f"{slot}={target}" for slot, target in self.where["imu"].items()]
+        station = apply_overrides(station, self.where["turntable"], imus)
+        if station.chamber is not None and self.where.get("chamber"):
+            chamber = station.chamber.model_copy(update={"url": self.where["chamber"]})
+            station = station.model_copy(update={"chamber": chamber})
+        return station
+
 
 async def run_demo(
     store: Store,
@@ -140,12 +149,9 @@ async def run_demo(
     with tempfile.TemporaryDirectory(prefix="turncal-demo-") as folder:
         station_file = Path(folder) / "station.toml"
         station_file.write_text(demo_station(speed, requests), encoding="utf-8")
-        station = load_station(station_file)
         simulator = SimulatorProcess(station_file, Path(folder) / "truth.json")
         try:
-            where = simulator.where
-            imus = [f"{slot}={target}" for slot, target in where["imu"].items()]
-            station = apply_overrides(station, where["turntable"], imus)
+            station = simulator.station(load_station(station_file))
             search = SearchPath.of(station)
             plan = accept_plan(
                 [search.profile(name) for name in profiles], station, search.part(DEMO_PART)

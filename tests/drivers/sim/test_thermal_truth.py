@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -17,7 +18,8 @@ from turncal.drivers.sim.imu_model import (
     parameter_truth,
     true_inputs,
 )
-from turncal.drivers.sim.thermal_truth import HysteresisPlay, ThermalTruth
+from turncal.drivers.sim.thermal_truth import HysteresisPlay, ThermalTruth, thermal_coefficients
+from turncal.drivers.sim.truth import UnitTruth
 
 SITE = Site(latitude_deg=44.82, gravity_m_s2=9.80605)
 GEOMETRY = SimGeometry()
@@ -116,3 +118,22 @@ def test_without_a_thermal_model_the_truth_is_the_reference_values() -> None:
     warm = parameter_truth(truth, truth.thermal.reference_c + 10.0)
     assert warm["accel.b.x"] == pytest.approx(10.0 * truth.thermal.accel_bias[0, 0])
     assert warm["accel.K.xx"] == 1.0
+
+
+def test_the_truth_record_carries_the_polynomials_through_json() -> None:
+    thermal = ThermalTruth.random(np.random.default_rng(2), reference_c=25.0)
+    truth = dataclasses.replace(ImuTruth.random(2, "T2"), thermal=thermal)
+    record = UnitTruth(
+        truth.serial,
+        parameter_truth(truth),
+        np.zeros(0),
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+        thermal.reference_c,
+        thermal_coefficients(thermal),
+    )
+    back = UnitTruth.from_json(json.loads(json.dumps(record.to_json())))
+    for temperature in (-40.0, 25.0, 71.5):
+        expected = parameter_truth(truth, temperature)
+        for name in ("accel.b.y", "gyro.K.xz", "gyro.K.zz"):
+            assert back.at_temperature(name, temperature) == pytest.approx(expected[name], 1e-12)

@@ -35,7 +35,7 @@ def test_the_model_of_a_unit_calibrated_at_three_temperatures(live: LiveService)
     model: dict[str, Any] = response.json()
     assert [point["temperature_c"] for point in model["points"]] == [-20.0, 25.0, 60.0]
     bias = model["parameters"]["accel.b.x"]
-    assert bias["order"] == 1 and bias["valid_c"] == [-20.0, 60.0]
+    assert bias["valid_c"] == [-20.0, 60.0] and bias["weights"][1] == max(bias["weights"])
     assert bias["coefficients"][1] == pytest.approx(2e-5, rel=1e-6)
 
 

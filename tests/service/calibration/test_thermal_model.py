@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.polynomial import Polynomial
 from numpy.polynomial.polynomial import polyval
 
 from turncal.drivers.sim.thermal_truth import ThermalTruth
@@ -27,54 +28,60 @@ def test_a_cubic_without_noise_is_found_exactly() -> None:
     assert fit.coefficients[0] == pytest.approx(shifted, rel=1e-9)
 
 
-def truth_and_fits(
-    name: str, seed: int, units: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
-    """Per unit of a simulated lot, one parameter's true value at BETWEEN and SET_POINTS,
-    the fitted value and sigma there, from estimates at the set points with SIGMAS[name]."""
+def normalised_errors(
+    name: str, seed: int, units: int, set_points: np.ndarray = SET_POINTS
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Per unit of a simulated lot, one parameter's model against its truth, normalised:
+    (the value at BETWEEN and the set points (units, n), the coefficients c0..c3 (units,
+    4)), from estimates at the set points with SIGMAS[name]; and the mean weight of the
+    third order."""
     rng = np.random.default_rng(seed)
     sigma = SIGMAS[name]
-    at = np.concatenate([BETWEEN, SET_POINTS])
-    truths, values, sigmas, orders = [], [], [], []
+    at = np.concatenate([BETWEEN, set_points])
+    values, coefficients, cubic = [], [], []
     for _ in range(units):
         model = ThermalTruth.random(rng, reference_c=25.0)
-        coefficients = getattr(model, name).reshape(3, -1)[:, 0]
-        true = polyval(at - 25.0, np.concatenate([[0.0], coefficients]))
-        measured = polyval(SET_POINTS - 25.0, np.concatenate([[0.0], coefficients]))
-        measured = measured + sigma * rng.standard_normal(len(SET_POINTS))
-        fit = fit_thermal(SET_POINTS, measured, np.full(len(SET_POINTS), sigma))
+        truth = Polynomial(np.concatenate([[0.0], getattr(model, name).reshape(3, -1)[:, 0]]))
+        measured = truth(set_points - 25.0) + sigma * rng.standard_normal(len(set_points))
+        fit = fit_thermal(set_points, measured, np.full(len(set_points), sigma))
         value, value_sigma = fit.value(at)
-        truths.append(true)
-        values.append(value)
-        sigmas.append(value_sigma)
-        orders.append(fit.order)
-    return np.array(truths), np.array(values), np.array(sigmas), orders
+        values.append((value - truth(at - 25.0)) / value_sigma)
+        about_reference = truth(Polynomial([fit.reference_c - 25.0, 1.0])).coef
+        fitted = np.zeros(4)
+        fitted[: fit.order + 1] = fit.coefficients
+        spread = np.zeros(4)
+        spread[: fit.order + 1] = np.sqrt(np.diag(fit.covariance))
+        coefficients.append(np.where(spread > 0, (fitted - about_reference) / spread, 0.0))
+        cubic.append(fit.weights[3] if len(fit.weights) > 3 else 0.0)
+    return np.array(values), np.array(coefficients), float(np.mean(cubic))
 
 
 @pytest.mark.parametrize("name", ["accel_bias", "accel_K", "gyro_bias"])
-def test_the_model_and_its_sigma_are_honest_between_and_at_the_set_points(name: str) -> None:
+def test_the_model_its_coefficients_and_their_sigmas_are_honest(name: str) -> None:
     """300 simulated units (third-order truths, ``ThermalTruth.random``), six set points,
     each estimate with a typical calibration sigma: the normalised errors of the model
-    between and at the set points have spread 0.7..1.3 and none beyond 5."""
-    truth, value, sigma, orders = truth_and_fits(name, seed=3, units=300)
-    errors = (value - truth) / sigma
+    between and at the set points, and of each coefficient against the truth's about
+    the model's reference, have spread 0.7..1.3 and none beyond 5."""
+    values, coefficients, cubic = normalised_errors(name, seed=3, units=300)
     print(
-        f"{name}: std {errors.std():.2f}, worst {np.abs(errors).max():.2f}, orders",
-        np.bincount(orders, minlength=4),
+        f"{name}: values std {values.std():.2f}, worst {np.abs(values).max():.2f}; "
+        f"coefficients std {np.round(coefficients.std(axis=0), 2)}, "
+        f"worst {np.abs(coefficients).max():.2f}; mean cubic weight {cubic:.2f}"
     )
-    assert 0.7 < errors.std() < 1.3, errors.std(axis=0)
-    assert np.all(errors.std(axis=0) < 1.4), errors.std(axis=0)
-    assert np.abs(errors).max() < 5.0
+    for errors in (values, coefficients):
+        assert 0.7 < errors.std() < 1.3, errors.std(axis=0)
+        assert np.all(errors.std(axis=0) < 1.4), errors.std(axis=0)
+        assert np.abs(errors).max() < 5.0
 
 
-def test_a_line_is_kept_a_line_and_never_a_constant() -> None:
+def test_a_line_weighs_most_and_a_constant_nothing() -> None:
     rng = np.random.default_rng(5)
-    orders = []
+    weights = []
     for _ in range(200):
         values = 3.0 + 0.1 * SET_POINTS + rng.standard_normal(len(SET_POINTS))
-        orders.append(fit_thermal(SET_POINTS, values, np.ones(len(SET_POINTS))).order)
-    counts = np.bincount(orders, minlength=4)
-    assert counts[0] == 0 and counts[1] > 0.6 * len(orders), counts
+        weights.append(fit_thermal(SET_POINTS, values, np.ones(len(SET_POINTS))).weights)
+    mean = np.mean(weights, axis=0)
+    assert mean[0] < 1e-6 and mean[1] == mean.max() and abs(sum(mean) - 1.0) < 1e-12, mean
 
 
 def test_residuals_beyond_the_sigmas_widen_the_model() -> None:

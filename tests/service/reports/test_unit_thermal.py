@@ -61,12 +61,13 @@ def test_one_point_per_run_at_its_windows_temperature(db: Path) -> None:
     np.testing.assert_allclose(temperatures, np.array(SET_POINTS) + 0.1)
     assert all(point.spread_c == pytest.approx(0.2) for point in model.points)
     fit = model.parameters["accel.b.x"]
-    assert fit.order == 1 and fit.valid_c == pytest.approx((-19.9, 60.1))
+    assert fit.valid_c == pytest.approx((-19.9, 60.1))
+    assert fit.weights[0] == 0.0 and fit.weights[1] == max(fit.weights)  # a line, mostly
     value, sigma = fit.value(np.array([0.0, 40.0]))
     np.testing.assert_allclose(value, [bias_at(0.0), bias_at(40.0)], atol=3e-7)
     assert np.all(sigma < 1e-6)
     document = thermal_model_json(model)
-    assert document["parameters"]["accel.b.x"]["order"] == 1
+    assert document["parameters"]["accel.b.x"]["weights"] == list(fit.weights)
     assert len(document["points"]) == 3
 
 

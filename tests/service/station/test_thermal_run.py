@@ -23,7 +23,14 @@ from turncal.service.plans.search_path import load_profile
 from turncal.service.plans.station_file import ChamberConfig, SimChamberConfig, StationConfig
 from turncal.service.sim.simulator import wire_station
 from turncal.service.station.connections import build_drivers
-from turncal.service.station.runner import RunContext, RunResult, execute_run
+from turncal.service.station.runner import (
+    RunContext,
+    RunError,
+    RunResult,
+    execute_run,
+    queue_run,
+    run_on_links,
+)
 from turncal.service.station.simulated_bench import bench_truths, build_bench
 from turncal.service.store import Store
 from turncal.service.store.runs import SlotRequest
@@ -100,6 +107,36 @@ def test_a_run_at_a_set_point_calibrates_the_units_as_they_are_there(
     names = [f"{s}:{n}" for s, r in result.calibrations.items() for n in r.params]
     worst = names[int(np.argmax(np.abs(errors)))]
     assert np.max(np.abs(errors)) < 4.0, (worst, np.round(errors, 1))
+
+
+def test_a_run_resumed_inside_a_profile_at_a_set_point_soaks_again(store: Store) -> None:
+    """The first 20 steps taken as done (a resumed run): the chamber is set and the units
+    soaked before step 21, and its windows are at the set point. (Four static windows
+    cannot calibrate the accelerometer, so the run itself fails at the solve.)"""
+    bench = build_bench(station(), SERIALS)
+    plan = [at(40.0, "accel-24"), load_profile("gyro-quick")]
+
+    async def go() -> int:
+        servers = SimServers(bench, formats=FORMATS)
+        urls = await servers.start()
+        config = station(dict(urls))
+        context = RunContext(config, build_drivers(config, SERIALS), store)
+        requests = [SlotRequest(slot, serial, "L", "P") for slot, serial in SERIALS.items()]
+        checked = accept_plan(plan, config)
+        run_id = queue_run(context, requests, checked)
+        try:
+            with pytest.raises(RunError, match="no unit calibrated"):
+                await run_on_links(context, run_id, checked, skip_steps=20)
+        finally:
+            await servers.stop()
+        return run_id
+
+    run_id = asyncio.run(go())
+    soaks = [e["data"] for e in store.events(run_id) if e["kind"] == "soak"]
+    assert [soak["set_point_c"] for soak in soaks] == [40.0]
+    static = [w for w in store.windows(run_id, slot=1) if w.kind == "static"]
+    assert [w.step_index for w in static] == [21, 22, 23, 24]
+    assert all(abs(w.temperature_c - 40.0 - SELF_HEATING_C) < 0.6 for w in static)
 
 
 def test_a_set_point_needs_a_chamber_inside_its_limits_and_one_per_run() -> None:

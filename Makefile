@@ -56,6 +56,7 @@ bench: $(BIN)/turncal
 	$(BIN)/python bench/bench_samples.py
 	$(BIN)/python bench/bench_raw_memory.py
 	$(BIN)/python bench/bench_soak.py
+	$(BIN)/python bench/bench_thermal.py
 
 clean:
 	rm -rf $(VENV)

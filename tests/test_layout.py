@@ -20,7 +20,7 @@ ALLOWED = {
     "store": {"calibration"},
     "station": {"calibration", "plans", "store"},
     "reports": {"calibration", "plans", "store"},
-    "sim": {"calibration", "plans", "store", "station"},
+    "sim": {"calibration", "plans", "store", "station", "reports"},
     "api": {"calibration", "plans", "store", "station", "reports"},
     "cli": {"calibration", "plans", "store", "station", "reports", "sim", "api", "serve"},
     "serve": {"calibration", "plans", "store", "station", "reports", "sim", "api", "log_lines"},
